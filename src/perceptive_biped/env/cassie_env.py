@@ -1,0 +1,385 @@
+"""The batched Cassie locomotion environment (paper's observations, actions, rewards, resets).
+
+One policy step, for all envs at once:
+
+    actions → PD targets (scale + neutral, clipped to the joint ranges) → MuJoCo steps every
+    env by all physics substeps in C → state read once into torch tensors → terminations,
+    rewards, command changes → resets of finished envs → observation groups.
+
+No per-env Python loop runs on the step path; resets loop only over the model copies of the
+envs being reset (to write their randomised parameters).
+
+Observation groups (DESIGN.md §1): ``proprioception`` (44), ``heights`` (2×318 flattened,
+terrain height minus pelvis height; zeros until the sensing issue), ``noisy_heights``
+(2×318; zeros until then) and ``privileged`` (:data:`PRIVILEGED_LAYOUT`). Only the groups in
+``EnvConfig.observation_groups`` are computed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from perceptive_biped.env import gait
+from perceptive_biped.env.commands import sample_commands
+from perceptive_biped.env.config import EnvConfig
+from perceptive_biped.env.randomization import sample_parameters
+from perceptive_biped.env.rewards import RewardInputs, compute_rewards
+from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_quat, rotate_into_heading, yaw_from_quat
+from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD, SIDES, CassieModel
+from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
+from perceptive_biped.sim.batched import BatchedPhysics
+from perceptive_biped.terrain.field import TerrainHeights
+
+NUM_ACTIONS = 10
+PROPRIOCEPTION_LAYOUT = (
+    ("motor_pos", 10, "rad: L hip-roll, hip-yaw, hip-pitch, knee, foot, then R"),
+    ("motor_vel", 10, "rad/s, same order"),
+    ("joint_pos", 6, "rad: L shin, tarsus, foot, then R"),
+    ("joint_vel", 6, "rad/s, same order"),
+    ("pelvis_quat_heading", 4, "pelvis orientation in the heading frame (w, x, y, z)"),
+    ("pelvis_ang_vel", 3, "rad/s, pelvis body frame"),
+    ("command", 3, "v_x, v_y [m/s], ω_z [rad/s] in the heading frame"),
+    ("clock", 2, "sin 2πφ, sin 2π(φ + 0.5)"),
+)
+"""Name, size and meaning of each block of the 44-d proprioception (reference layout)."""
+PROPRIOCEPTION_DIM = sum(size for _, size, _ in PROPRIOCEPTION_LAYOUT)
+HEIGHTS_DIM = 2 * HEIGHT_POINTS_PER_FOOT
+PRIVILEGED_LAYOUT = (
+    ("base_lin_vel", 3, "m/s, heading frame"),
+    ("pelvis_height", 1, "m above the terrain under the pelvis"),
+    ("foot_force", 6, "N, world frame, L then R"),
+    ("foot_lin_vel", 6, "m/s, heading frame, L then R"),
+    ("foot_pos", 6, "m, relative to the pelvis, heading frame, L then R"),
+    ("friction_factor", 1, "friction randomisation factor"),
+    ("mass_factor", 1, "mean body-mass randomisation factor"),
+    ("pelvis_mass_factor", 1, "pelvis mass randomisation factor"),
+    ("damping_factor", 1, "mean damping randomisation factor (damped DOFs)"),
+)
+"""Name, size and meaning of each block of the critic-only ``privileged`` group."""
+PRIVILEGED_DIM = sum(size for _, size, _ in PRIVILEGED_LAYOUT)
+GROUP_DIMS = {
+    "proprioception": PROPRIOCEPTION_DIM,
+    "heights": HEIGHTS_DIM,
+    "noisy_heights": HEIGHTS_DIM,
+    "privileged": PRIVILEGED_DIM,
+}
+
+
+@dataclasses.dataclass
+class CassieState:
+    """The state read out once per step, as float32 tensors on the env device."""
+
+    base_pos: torch.Tensor  # (N, 3) m, world
+    base_quat: torch.Tensor  # (N, 4)
+    base_lin_vel_world: torch.Tensor  # (N, 3) m/s
+    base_ang_vel: torch.Tensor  # (N, 3) rad/s, body frame
+    motor_pos: torch.Tensor  # (N, 10) rad
+    motor_vel: torch.Tensor  # (N, 10) rad/s
+    joint_pos: torch.Tensor  # (N, 6) rad
+    joint_vel: torch.Tensor  # (N, 6) rad/s
+    foot_force: torch.Tensor  # (N, 2, 3) N, world
+    foot_pos: torch.Tensor  # (N, 2, 3) m, world
+    foot_lin_vel: torch.Tensor  # (N, 2, 3) m/s, world
+    foot_axis: torch.Tensor  # (N, 2, 3) heel→toe unit vector, world
+    torque: torch.Tensor  # (N, 10) N·m
+    yaw: torch.Tensor  # (N,) rad
+
+
+class CassieEnv:
+    """``num_envs`` Cassies walking on per-env terrain, stepped in MuJoCo's C threads.
+
+    Tensors in and out live on ``config.device``. See the module docstring for the step.
+    """
+
+    def __init__(self, config: EnvConfig | None = None):
+        self.config = config = config or EnvConfig()
+        self.device = torch.device(config.device)
+        self.num_envs = config.num_envs
+        self.num_actions = NUM_ACTIONS
+        self.max_episode_length = config.episode_length_steps
+        self.policy_dt_s = config.model.policy_dt_s
+        self.cassie = CassieModel(config.model, visual=False)
+        self.physics = BatchedPhysics(self.cassie, config.num_envs, config.num_threads)
+        self.terrain = TerrainHeights(config.num_envs, config.model.height_field, self.device)
+        self.rng = np.random.default_rng(config.seed)
+        self.gait_clock_factor = float(config.gait_clock_factor)
+
+        idx = self.cassie.indices
+        sensor = idx.sensor
+        as_long = lambda values: torch.as_tensor(np.asarray(values), dtype=torch.long)  # noqa: E731
+        self._motor_qpos, self._motor_qvel = as_long(idx.motor_qpos), as_long(idx.motor_qvel)
+        self._joint_qpos, self._joint_qvel = as_long(idx.measured_qpos), as_long(idx.measured_qvel)
+
+        def foot_sensor(kind: str, skip: int = 0) -> torch.Tensor:
+            return as_long(
+                [np.arange(sensor[f"{side}-foot-{kind}"].start + skip, sensor[f"{side}-foot-{kind}"].stop) for side in SIDES]
+            )
+
+        self._foot_force_idx = foot_sensor("contact", skip=1)  # after the "found" count
+        self._foot_pos_idx = foot_sensor("pos")
+        self._foot_vel_idx = foot_sensor("linvel")
+        self._foot_axis_idx = foot_sensor("axis")
+        self._views = self.physics.torch_views("cpu")
+
+        as_float = lambda values: torch.as_tensor(np.asarray(values), dtype=torch.float32, device=self.device)  # noqa: E731
+        self.action_scale = as_float(ACTION_SCALE_RAD)
+        self.neutral_targets = as_float(NEUTRAL_TARGETS_RAD)
+        self.target_low = as_float(idx.actuator_joint_range_rad[:, 0])
+        self.target_high = as_float(idx.actuator_joint_range_rad[:, 1])
+        period, stance = config.gait_period_steps, config.stance_ratio
+        self.force_clock = as_float(gait.foot_force_clock(period, stance))
+        self.velocity_clock = as_float(gait.foot_velocity_clock(period, stance))
+        self._home_qpos = self.cassie.home_qpos.copy()
+        self._home_ctrl = self.cassie.model.key("home").ctrl.copy()
+
+        n, dev = self.num_envs, self.device
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
+        self.commands = torch.zeros(n, 3, device=dev)
+        self.command_change_step = torch.full((n,), -1, dtype=torch.long, device=dev)
+        self.targets = self.neutral_targets.repeat(n, 1)
+        self.previous_targets = self.targets.clone()
+        self.air_time = torch.zeros(n, 2, device=dev)
+        self.terrain_difficulty = torch.zeros(n, device=dev)
+        self.randomization_factors = torch.ones(n, 4, device=dev)
+        self.episode_returns = torch.zeros(n, device=dev)
+        self.episode_term_sums = {name: torch.zeros(n, device=dev) for name in config.rewards.TERMS}
+        self.diverged_total = 0
+        self.state: CassieState
+        self.reset()
+
+    # -- public API -------------------------------------------------------------------------
+    def reset(self) -> TensorDict:
+        """Reset every env and return the observation groups."""
+        self._reset_envs(np.arange(self.num_envs))
+        return self.get_observations()
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """Apply actions (num_envs, 10) for one policy step.
+
+        Returns observations (after auto-reset of finished envs), rewards (N,), dones (N,) and
+        extras with ``time_outs`` (N,) (bootstrappable ends: time limit, field edge) and
+        ``log`` (episode statistics of the envs that finished, per reward term).
+        """
+        actions = self._check_actions(actions)
+        targets = actions * self.action_scale + self.neutral_targets
+        self._views["ctrl"].copy_(torch.clamp(targets, self.target_low, self.target_high).cpu())
+        self.previous_targets, self.targets = self.targets, targets
+
+        diverged_np = self.physics.step()
+        self.state = self._read_state()
+        phase = self.episode_length_buf % self.config.gait_period_steps
+        self.episode_length_buf += 1
+
+        state, cfg = self.state, self.config
+        foot_force = torch.linalg.vector_norm(state.foot_force, dim=-1)
+        in_contact = foot_force > cfg.rewards.contact_threshold_n
+        self.air_time += self.policy_dt_s * (~in_contact)
+        first_contact = in_contact & (self.air_time > 0)
+        air_time_at_contact = self.air_time.clone()
+        self.air_time *= ~in_contact
+
+        pelvis_height = state.base_pos[:, 2] - self.terrain.height_at(state.base_pos[:, None, :2])[:, 0]
+        failed = (pelvis_height < cfg.min_pelvis_height_m) | (pelvis_height > cfg.max_pelvis_height_m)
+        diverged = torch.as_tensor(diverged_np, device=self.device)
+        failed &= ~diverged
+        off_field = ~self.terrain.inside(state.base_pos[:, :2], cfg.field_margin_m)
+        time_out = ((self.episode_length_buf >= self.max_episode_length) | off_field) & ~failed & ~diverged
+
+        roll, pitch = roll_pitch_from_quat(state.base_quat)
+        inputs = RewardInputs(
+            base_lin_vel=rotate_into_heading(state.base_lin_vel_world, state.yaw),
+            base_ang_vel=state.base_ang_vel,
+            command=self.commands,
+            foot_force=foot_force,
+            foot_speed=torch.linalg.vector_norm(state.foot_lin_vel, dim=-1),
+            foot_axis=state.foot_axis,
+            roll=roll,
+            pitch=pitch,
+            torque=state.torque,
+            targets=self.targets,
+            previous_targets=self.previous_targets,
+            target_low=self.target_low,
+            target_high=self.target_high,
+            force_clock=self.force_clock[:, phase].T,
+            velocity_clock=self.velocity_clock[:, phase].T,
+            first_contact=first_contact,
+            air_time=air_time_at_contact,
+            terrain_difficulty=self.terrain_difficulty,
+            failed=failed,
+        )
+        rewards, terms = compute_rewards(inputs, cfg.rewards, self.gait_clock_factor)
+        # a diverged env's state is garbage: it earns nothing this step
+        rewards = torch.where(diverged, torch.zeros_like(rewards), rewards)
+        self.episode_returns += rewards
+        for name, value in terms.items():
+            self.episode_term_sums[name] += torch.where(diverged, torch.zeros_like(value), value)
+
+        if cfg.commands.resample_during_episode:
+            change = self.episode_length_buf == self.command_change_step
+            if bool(change.any()):
+                ids = torch.nonzero(change).flatten()
+                new = sample_commands(self.rng, len(ids), cfg.commands)
+                self.commands[ids] = torch.as_tensor(new, dtype=torch.float32, device=self.device)
+
+        dones = failed | time_out | diverged
+        extras: dict = {"time_outs": time_out.clone(), "log": {}}
+        if bool(dones.any()):
+            done_ids = torch.nonzero(dones).flatten()
+            extras["log"] = self._episode_log(done_ids, failed, diverged, time_out)
+            self._reset_envs(done_ids.cpu().numpy())
+        extras["log"]["/sim/diverged_total"] = float(self.diverged_total)
+        return self.get_observations(), rewards, dones, extras
+
+    def get_observations(self) -> TensorDict:
+        """The configured observation groups as a TensorDict of (num_envs, dim) tensors."""
+        groups = {}
+        for name in self.config.observation_groups:
+            groups[name] = getattr(self, f"_observe_{name}")()
+        return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
+
+    def set_gait_clock_factor(self, factor: float) -> None:
+        """Set c_r ∈ [0, 1]: 1 = clock-based gait rewards, 0 = airtime rewards (the paper's switch)."""
+        if not 0.0 <= float(factor) <= 1.0:
+            raise ValueError(f"gait clock factor must lie in [0, 1], got {factor!r}")
+        self.gait_clock_factor = float(factor)
+
+    # -- internals --------------------------------------------------------------------------
+    def _check_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        if not isinstance(actions, torch.Tensor):
+            actions = torch.as_tensor(np.asarray(actions, dtype=np.float32))
+        if actions.shape != (self.num_envs, self.num_actions):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, {self.num_actions}), got {tuple(actions.shape)}"
+            )
+        actions = actions.to(device=self.device, dtype=torch.float32)
+        finite = torch.isfinite(actions).all(dim=1)
+        if not bool(finite.all()):
+            bad = torch.nonzero(~finite).flatten().tolist()
+            raise ValueError(f"actions contain NaN or inf for envs {bad[:10]}{'...' if len(bad) > 10 else ''}")
+        return actions
+
+    def _read_state(self) -> CassieState:
+        v = self._views
+        qpos = v["qpos"].to(self.device, torch.float32)
+        qvel = v["qvel"].to(self.device, torch.float32)
+        sensors = v["sensordata"].to(self.device, torch.float32)
+        quat = qpos[:, 3:7]
+        return CassieState(
+            base_pos=qpos[:, :3],
+            base_quat=quat,
+            base_lin_vel_world=qvel[:, :3],
+            base_ang_vel=qvel[:, 3:6],
+            motor_pos=qpos[:, self._motor_qpos],
+            motor_vel=qvel[:, self._motor_qvel],
+            joint_pos=qpos[:, self._joint_qpos],
+            joint_vel=qvel[:, self._joint_qvel],
+            foot_force=sensors[:, self._foot_force_idx],
+            foot_pos=sensors[:, self._foot_pos_idx],
+            foot_lin_vel=sensors[:, self._foot_vel_idx],
+            foot_axis=sensors[:, self._foot_axis_idx],
+            torque=v["actuator_force"].to(self.device, torch.float32),
+            yaw=yaw_from_quat(quat),
+        )
+
+    def _reset_envs(self, env_ids: np.ndarray) -> None:
+        env_ids = np.asarray(env_ids, dtype=np.int64)
+        count = len(env_ids)
+        if count == 0:
+            return
+        cfg = self.config
+        params = sample_parameters(self.rng, count, self.cassie.nominal, cfg.randomization)
+        self.physics.set_parameters(env_ids, **params.fields)
+        damped = self.cassie.nominal["dof_damping"] > 0
+        factors = np.stack(
+            [
+                params.friction_factor,
+                params.mass_factor.mean(axis=1),
+                params.mass_factor[:, self.cassie.indices.pelvis_body],
+                params.damping_factor[:, damped].mean(axis=1),
+            ],
+            axis=1,
+        )
+        ids = torch.as_tensor(env_ids, device=self.device)
+        self.randomization_factors[ids] = torch.as_tensor(factors, dtype=torch.float32, device=self.device)
+
+        qpos = np.repeat(self._home_qpos[None], count, axis=0)
+        spawn_height = self.terrain.height_at(torch.zeros(count, 1, 2, device=self.device), ids)[:, 0]
+        qpos[:, 2] += spawn_height.cpu().numpy()
+        self.physics.reset(env_ids, qpos, np.zeros((count, self.physics.qvel.shape[1])), np.repeat(self._home_ctrl[None], count, 0))
+
+        self.episode_length_buf[ids] = 0
+        self.targets[ids] = self.neutral_targets
+        self.previous_targets[ids] = self.neutral_targets
+        self.air_time[ids] = 0.0
+        self.episode_returns[ids] = 0.0
+        for sums in self.episode_term_sums.values():
+            sums[ids] = 0.0
+        commands = sample_commands(self.rng, count, cfg.commands)
+        self.commands[ids] = torch.as_tensor(commands, dtype=torch.float32, device=self.device)
+        change = self.rng.integers(1, cfg.episode_length_steps, size=count)
+        self.command_change_step[ids] = torch.as_tensor(change, device=self.device)
+        self.state = self._read_state()
+
+    def _episode_log(
+        self, done_ids: torch.Tensor, failed: torch.Tensor, diverged: torch.Tensor, time_out: torch.Tensor
+    ) -> dict[str, float]:
+        diverged_now = int(diverged.sum())
+        self.diverged_total += diverged_now
+        lengths = self.episode_length_buf[done_ids].float()
+        log = {
+            "/episode/length_steps": float(lengths.mean()),
+            "/episode/return": float(self.episode_returns[done_ids].mean()),
+            "/episode/fall_fraction": float(failed[done_ids].float().mean()),
+            "/episode/time_out_fraction": float(time_out[done_ids].float().mean()),
+            "/sim/diverged_step": float(diverged_now),
+        }
+        for name, sums in self.episode_term_sums.items():
+            log[f"/episode_reward/{name}"] = float((sums[done_ids] / lengths).mean())
+        return log
+
+    def _observe_proprioception(self) -> torch.Tensor:
+        s = self.state
+        clock_phase = (self.episode_length_buf % self.config.gait_period_steps).float()
+        angle = 2 * torch.pi * clock_phase / self.config.gait_period_steps
+        clock = torch.stack((torch.sin(angle), torch.sin(angle + torch.pi)), dim=-1)
+        return torch.cat(
+            (
+                s.motor_pos,
+                s.motor_vel,
+                s.joint_pos,
+                s.joint_vel,
+                heading_frame_quat(s.base_quat),
+                s.base_ang_vel,
+                self.commands,
+                clock,
+            ),
+            dim=-1,
+        )
+
+    def _observe_heights(self) -> torch.Tensor:
+        return torch.zeros(self.num_envs, HEIGHTS_DIM, device=self.device)
+
+    def _observe_noisy_heights(self) -> torch.Tensor:
+        return torch.zeros(self.num_envs, HEIGHTS_DIM, device=self.device)
+
+    def _observe_privileged(self) -> torch.Tensor:
+        s = self.state
+        pelvis_height = s.base_pos[:, 2] - self.terrain.height_at(s.base_pos[:, None, :2])[:, 0]
+        yaw_per_foot = s.yaw[:, None].expand(-1, 2)
+        foot_vel = rotate_into_heading(s.foot_lin_vel, yaw_per_foot)
+        foot_rel = rotate_into_heading(s.foot_pos - s.base_pos[:, None], yaw_per_foot)
+        return torch.cat(
+            (
+                rotate_into_heading(s.base_lin_vel_world, s.yaw),
+                pelvis_height[:, None],
+                s.foot_force.reshape(self.num_envs, 6),
+                foot_vel.reshape(self.num_envs, 6),
+                foot_rel.reshape(self.num_envs, 6),
+                self.randomization_factors,
+            ),
+            dim=-1,
+        )

@@ -1,0 +1,36 @@
+"""Velocity-command sampling (the reference's distribution; drawn at reset and mid-episode)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perceptive_biped.env.config import CommandConfig
+
+
+def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig) -> np.ndarray:
+    """Draw ``count`` commands (v_x [m/s], v_y [m/s], ω_z [rad/s]) in the heading frame.
+
+    Cases (``CommandConfig.CASES``): standing still; turning in place at ±ω; walking forward,
+    backward, left or right at the commanded speed; and walking in a uniformly random direction
+    with a yaw rate of −ω, 0 or +ω. Walking commands are unit-speed in xy (times ``speed_m_s``).
+    """
+    case = rng.choice(len(config.CASES), size=count, p=np.asarray(config.probabilities))
+    heading = np.zeros(count)
+    walking = np.zeros(count, bool)
+    yaw_rate = np.zeros(count)
+    for index, angle in ((2, 0.0), (3, np.pi), (4, np.pi / 2), (5, -np.pi / 2)):
+        heading[case == index] = angle
+        walking[case == index] = True
+    turning = case == 1
+    yaw_rate[turning] = rng.choice([-1.0, 1.0], size=int(turning.sum()))
+    random = case == 6
+    heading[random] = rng.uniform(0.0, 2 * np.pi, size=int(random.sum()))
+    yaw_rate[random] = rng.choice([-1.0, 0.0, 1.0], size=int(random.sum()))
+    walking |= random
+    speed = np.where(walking, config.speed_m_s, 0.0)
+    commands = np.stack(
+        [speed * np.cos(heading), speed * np.sin(heading), yaw_rate * config.yaw_rate_rad_s], axis=-1
+    )
+    # cos(π/2) is 6e-17, not 0: snap so "zero lateral command" is exactly zero
+    commands[np.abs(commands) < 1e-12] = 0.0
+    return commands

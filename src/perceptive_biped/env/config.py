@@ -1,0 +1,216 @@
+"""Typed configuration of the locomotion environment.
+
+Every number defaults to the paper (where it gives one) or the reference code (where the
+paper is silent), with the decisions of DESIGN.md §1. All configs validate on construction
+and name the bad value and the allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from perceptive_biped.robot.cassie import CassieModelConfig
+
+OBSERVATION_GROUPS = ("proprioception", "heights", "noisy_heights", "privileged")
+"""Observation groups, named the same in rsl_rl TensorDicts and gymnasium Dicts."""
+
+
+def _check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ValueError(f"{owner}.{name} must lie in [{low}, {high}], got {value!r}")
+
+
+def _check_factor_range(owner: str, name: str, bounds: tuple[float, float]) -> None:
+    low, high = bounds
+    if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
+        raise ValueError(f"{owner}.{name} must be (low, high) with 0 < low <= high, got {bounds!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandConfig:
+    """Velocity-command distribution (reference code's, which sums to 1; DESIGN.md §1).
+
+    Commands are (v_x [m/s], v_y [m/s], ω_z [rad/s]) in the pelvis heading frame, drawn at
+    every reset and once more at a uniformly random step of each episode.
+    """
+
+    zero: float = 0.15
+    turn_in_place: float = 0.05
+    forward: float = 0.42
+    backward: float = 0.14
+    left: float = 0.07
+    right: float = 0.07
+    random_heading: float = 0.10
+    speed_m_s: float = 1.0
+    yaw_rate_rad_s: float = 1.0
+    resample_during_episode: bool = True
+
+    CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
+
+    def __post_init__(self) -> None:
+        for name in self.CASES:
+            _check_range("CommandConfig", name, getattr(self, name), 0.0, 1.0)
+        total = sum(self.probabilities)
+        if abs(total - 1.0) > 1e-6:
+            raise ValueError(f"CommandConfig probabilities must sum to 1, got {total:.6f}")
+        _check_range("CommandConfig", "speed_m_s", self.speed_m_s, 0.0, 5.0)
+        _check_range("CommandConfig", "yaw_rate_rad_s", self.yaw_rate_rad_s, 0.0, 5.0)
+
+    @property
+    def probabilities(self) -> tuple[float, ...]:
+        """Case probabilities in ``CASES`` order."""
+        return tuple(getattr(self, name) for name in self.CASES)
+
+
+@dataclasses.dataclass(frozen=True)
+class DomainRandomizationConfig:
+    """Per-reset multiplicative randomisation (Siekmann RSS-21 ranges, as the reference).
+
+    Damping: each DOF independently; mass: each body independently, with its inertia scaled
+    by the same factor; friction: one factor per env applied to every geom, so MuJoCo's
+    max-rule over contact pairs keeps the effective friction inside the range.
+    """
+
+    enabled: bool = True
+    damping_scale: tuple[float, float] = (0.5, 3.5)
+    mass_scale: tuple[float, float] = (0.5, 1.7)
+    friction_scale: tuple[float, float] = (0.5, 1.1)
+
+    def __post_init__(self) -> None:
+        for name in ("damping_scale", "mass_scale", "friction_scale"):
+            _check_factor_range("DomainRandomizationConfig", name, getattr(self, name))
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Reward weights (paper's formula plus the reference's action-limit term).
+
+    ``r = (w_frc r_frc + w_vel r_vel + w_const) c_r + (w_air r_air + w_one r_one)(1 − c_r) + Σ w_i r_i``
+    where ``c_r`` is the gait-clock factor (1 before the gait-reward switch, 0 after).
+    """
+
+    foot_frc: float = 0.25
+    foot_vel: float = 0.25
+    clock_constant: float = 0.2
+    foot_airtime: float = 1.0
+    single_foot: float = 0.1
+    lin_vel: float = 0.2
+    ang_vel: float = 0.2
+    lin_ort_vel: float = 0.05
+    foot_orient: float = 0.05
+    pelvis_motion: float = 0.05
+    pelvis_orient: float = 0.05
+    torque: float = 0.025
+    action: float = 0.025
+    action_limit: float = 0.1
+    termination: float = 0.0
+    lin_vel_mse: float = 0.0
+    contact_threshold_n: float = 10.0
+    airtime_target_s: float = 0.5
+    foot_force_scale_n: float = 300.0
+    foot_speed_scale_m_s: float = 2.5
+
+    CLOCK_TERMS = ("foot_frc", "foot_vel", "clock_constant")
+    AIRTIME_TERMS = ("foot_airtime", "single_foot")
+    TERMS = (
+        "foot_frc",
+        "foot_vel",
+        "clock_constant",
+        "foot_airtime",
+        "single_foot",
+        "lin_vel",
+        "ang_vel",
+        "lin_ort_vel",
+        "foot_orient",
+        "pelvis_motion",
+        "pelvis_orient",
+        "torque",
+        "action",
+        "action_limit",
+        "termination",
+        "lin_vel_mse",
+    )
+
+    def __post_init__(self) -> None:
+        for name in self.TERMS:
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise ValueError(f"RewardConfig.{name} must be finite, got {value!r}")
+        for name in ("contact_threshold_n", "foot_force_scale_n", "foot_speed_scale_m_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"RewardConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        _check_range("RewardConfig", "airtime_target_s", self.airtime_target_s, 0.0, 10.0)
+
+    def weights(self) -> dict[str, float]:
+        """Term name → weight."""
+        return {name: getattr(self, name) for name in self.TERMS}
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The batched Cassie locomotion environment.
+
+    Attributes:
+        num_envs: parallel environments.
+        seed: seeds every random draw of the env (commands, randomisation, resets).
+        device: torch device of the env logic and returned tensors.
+        num_threads: MuJoCo C threads (0 = all cores).
+        episode_length_steps: policy steps per episode before a (bootstrapped) time-out.
+        gait_period_steps: gait-clock period in policy steps (28 = 0.7 s at 40 Hz).
+        stance_ratio: fraction of the gait period each foot is in stance.
+        min_pelvis_height_m / max_pelvis_height_m: failure when the pelvis height above the
+            terrain under it leaves this range.
+        field_margin_m: episode times out when the pelvis comes this close to the field edge.
+        gait_clock_factor: c_r at start (1 = clock-based gait rewards, 0 = airtime rewards).
+        observation_groups: groups computed and returned; others are never computed.
+        raise_on_invalid_action: NaN/inf actions raise (True) instead of being rejected silently.
+    """
+
+    model: CassieModelConfig = dataclasses.field(default_factory=CassieModelConfig)
+    commands: CommandConfig = dataclasses.field(default_factory=CommandConfig)
+    randomization: DomainRandomizationConfig = dataclasses.field(default_factory=DomainRandomizationConfig)
+    rewards: RewardConfig = dataclasses.field(default_factory=RewardConfig)
+    num_envs: int = 64
+    seed: int = 0
+    device: str = "cpu"
+    num_threads: int = 0
+    episode_length_steps: int = 300
+    gait_period_steps: int = 28
+    stance_ratio: float = 0.6
+    min_pelvis_height_m: float = 0.4
+    max_pelvis_height_m: float = 3.0
+    field_margin_m: float = 1.0
+    gait_clock_factor: float = 1.0
+    observation_groups: tuple[str, ...] = ("proprioception", "privileged")
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "episode_length_steps", "gait_period_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"EnvConfig.{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.num_threads, int) or self.num_threads < 0:
+            raise ValueError(f"EnvConfig.num_threads must be >= 0 (0 = all cores), got {self.num_threads!r}")
+        if not isinstance(self.seed, int):
+            raise ValueError(f"EnvConfig.seed must be an integer, got {self.seed!r}")
+        _check_range("EnvConfig", "stance_ratio", self.stance_ratio, 0.0, 1.0)
+        _check_range("EnvConfig", "gait_clock_factor", self.gait_clock_factor, 0.0, 1.0)
+        if not 0 <= self.min_pelvis_height_m < self.max_pelvis_height_m:
+            raise ValueError(
+                "EnvConfig: need 0 <= min_pelvis_height_m < max_pelvis_height_m, got "
+                f"{self.min_pelvis_height_m}, {self.max_pelvis_height_m}"
+            )
+        half = self.model.height_field.half_extent_m
+        _check_range("EnvConfig", "field_margin_m", self.field_margin_m, 0.0, half - 0.5)
+        unknown = [g for g in self.observation_groups if g not in OBSERVATION_GROUPS]
+        if unknown or not self.observation_groups:
+            raise ValueError(
+                f"EnvConfig.observation_groups: unknown or empty {unknown or list(self.observation_groups)}; "
+                f"allowed: {OBSERVATION_GROUPS}"
+            )
+        try:
+            import torch
+
+            torch.device(self.device)
+        except (RuntimeError, TypeError) as err:
+            raise ValueError(f"EnvConfig.device {self.device!r} is not a torch device: {err}") from err

@@ -1,0 +1,183 @@
+"""Reward terms: one small pure function per term, each returning a (num_envs,) tensor.
+
+Formulas are the paper's (section "Reward"), with the reference code's action-limit term and
+the DESIGN.md §1 decisions: ω-reward at zero command exp(−5ω²); airtime gated on the
+commanded xy speed (norm); foot orientation with absolute values; action-limit penalty on the
+unclipped PD targets with per-leg ranges. Weights live in :class:`RewardConfig`; the clock
+terms are scaled by the gait-clock factor c_r and the airtime terms by (1 − c_r).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable
+
+import torch
+
+from perceptive_biped.env.config import RewardConfig
+
+
+@dataclasses.dataclass
+class RewardInputs:
+    """Everything the reward terms read, for N envs (units in brackets).
+
+    Attributes:
+        base_lin_vel: pelvis linear velocity in the heading frame (N, 3) [m/s].
+        base_ang_vel: pelvis angular velocity in the body frame (N, 3) [rad/s].
+        command: (v_x, v_y, ω_z) in the heading frame (N, 3) [m/s, m/s, rad/s].
+        foot_force: contact-force norm per foot (N, 2) [N].
+        foot_speed: foot linear speed per foot (N, 2) [m/s].
+        foot_axis: unit heel→toe vector per foot in world (N, 2, 3).
+        roll, pitch: pelvis roll and pitch (N,) [rad].
+        torque: actuator torques (N, 10) [N·m].
+        targets: PD targets of this step before clipping (N, 10) [rad].
+        previous_targets: PD targets of the previous step (N, 10) [rad].
+        target_low, target_high: joint ranges the targets should respect (10,) [rad].
+        force_clock, velocity_clock: k_frc, k_vel of this step's phase per foot (N, 2).
+        first_contact: feet that touched down this step after being in the air (N, 2) bool.
+        air_time: air time accumulated before that touch-down (N, 2) [s].
+        terrain_difficulty: curriculum factor per env (N,) in [0, 1].
+        failed: envs that fell this step (N,) bool.
+    """
+
+    base_lin_vel: torch.Tensor
+    base_ang_vel: torch.Tensor
+    command: torch.Tensor
+    foot_force: torch.Tensor
+    foot_speed: torch.Tensor
+    foot_axis: torch.Tensor
+    roll: torch.Tensor
+    pitch: torch.Tensor
+    torque: torch.Tensor
+    targets: torch.Tensor
+    previous_targets: torch.Tensor
+    target_low: torch.Tensor
+    target_high: torch.Tensor
+    force_clock: torch.Tensor
+    velocity_clock: torch.Tensor
+    first_contact: torch.Tensor
+    air_time: torch.Tensor
+    terrain_difficulty: torch.Tensor
+    failed: torch.Tensor
+
+
+def foot_frc(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """Σ_f tanh(π·k_frc,f·F_f/300): penalises foot force during swing."""
+    return torch.tanh(math.pi * x.force_clock * x.foot_force / cfg.foot_force_scale_n).sum(-1)
+
+
+def foot_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """Σ_f tanh(π·k_vel,f·u_f/2.5): penalises foot speed during stance."""
+    return torch.tanh(math.pi * x.velocity_clock * x.foot_speed / cfg.foot_speed_scale_m_s).sum(-1)
+
+
+def clock_constant(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """The constant 1 of the clock phase (paper's +0.2 · c_r)."""
+    return torch.ones_like(x.roll)
+
+
+def foot_airtime(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """Σ_f (t_air,f − 0.5)·[first contact_f], only while a walking command is given (‖c_xy‖ > 0.01)."""
+    walking = torch.linalg.vector_norm(x.command[:, :2], dim=-1) > 0.01
+    paid = ((x.air_time - cfg.airtime_target_s) * x.first_contact).sum(-1)
+    return paid * walking
+
+
+def single_foot(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """1 when exactly one foot carries more than the contact threshold."""
+    return ((x.foot_force > cfg.contact_threshold_n).sum(-1) == 1).to(x.roll.dtype)
+
+
+def lin_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """Velocity along the command: exp(−2.5‖v‖²) at zero command, 1 at or beyond it, else exp(−2(c·v − 1)²)."""
+    command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
+    along = (command * velocity).sum(-1)
+    standing = torch.exp(-2.5 * (velocity**2).sum(-1))
+    moving = torch.where(along >= 1.0, torch.ones_like(along), torch.exp(-2.0 * (along - 1.0) ** 2))
+    return torch.where((command**2).sum(-1) == 0, standing, moving)
+
+
+def ang_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """Yaw rate: exp(−5ω²) at zero command, 1 at or beyond it, else exp(−2(c_ω·ω − 1)²)."""
+    command, omega = x.command[:, 2], x.base_ang_vel[:, 2]
+    along = command * omega
+    standing = torch.exp(-5.0 * omega**2)
+    moving = torch.where(along >= 1.0, torch.ones_like(along), torch.exp(-2.0 * (along - 1.0) ** 2))
+    return torch.where(command == 0, standing, moving)
+
+
+def lin_ort_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−5‖v − (c·v)c‖): penalises velocity orthogonal to the commanded direction."""
+    command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
+    along = (command * velocity).sum(-1, keepdim=True)
+    return torch.exp(-5.0 * torch.linalg.vector_norm(velocity - along * command, dim=-1))
+
+
+def foot_orient(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−1.5(|ẑ·ψ_l| + |ẑ·ψ_r|))·(1 − c) + c: flat feet, relaxed as terrain difficulty c rises."""
+    tilt = x.foot_axis[..., 2].abs().sum(-1)
+    c = x.terrain_difficulty
+    return torch.exp(-1.5 * tilt) * (1.0 - c) + c
+
+
+def pelvis_motion(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−(v_z² + ω_x² + ω_y²)): penalises pelvis bobbing and rocking."""
+    v_z = x.base_lin_vel[:, 2]
+    return torch.exp(-(v_z**2 + x.base_ang_vel[:, 0] ** 2 + x.base_ang_vel[:, 1] ** 2))
+
+
+def pelvis_orient(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−3(|roll| + |pitch|)): keeps the pelvis level."""
+    return torch.exp(-3.0 * (x.roll.abs() + x.pitch.abs()))
+
+
+def torque(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−0.02·mean|τ|) with τ in N·m."""
+    return torch.exp(-0.02 * x.torque.abs().mean(-1))
+
+
+def action(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−5·mean|a_t − a_{t−1}|) on the PD targets [rad]."""
+    return torch.exp(-5.0 * (x.targets - x.previous_targets).abs().mean(-1))
+
+
+def action_limit(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """−Σ_j (excess of the unclipped target beyond joint j's range) [rad]."""
+    above = torch.clamp(x.targets - x.target_high, min=0.0)
+    below = torch.clamp(x.target_low - x.targets, min=0.0)
+    return -(above + below).sum(-1)
+
+
+def termination(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """−1 on a fall (weight 0 by default, as the reference)."""
+    return -x.failed.to(x.roll.dtype)
+
+
+def lin_vel_mse(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−2.5‖c_xy − v_xy‖²) (weight 0 by default, as the reference)."""
+    return torch.exp(-2.5 * ((x.command[:, :2] - x.base_lin_vel[:, :2]) ** 2).sum(-1))
+
+
+REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {
+    name: globals()[name] for name in RewardConfig.TERMS
+}
+
+
+def compute_rewards(
+    inputs: RewardInputs, config: RewardConfig, gait_clock_factor: float
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Total reward (N,) and each weighted term (N,) (terms with weight 0 are skipped)."""
+    terms: dict[str, torch.Tensor] = {}
+    total = torch.zeros_like(inputs.roll)
+    for name, weight in config.weights().items():
+        if name in config.CLOCK_TERMS:
+            weight *= gait_clock_factor
+        elif name in config.AIRTIME_TERMS:
+            weight *= 1.0 - gait_clock_factor
+        if weight == 0.0:
+            continue
+        value = weight * REWARD_TERMS[name](inputs, config)
+        terms[name] = value
+        total = total + value
+    return total, terms
