@@ -95,8 +95,9 @@ class CassieEnv:
     Tensors in and out live on ``config.device``. See the module docstring for the step.
     """
 
-    def __init__(self, config: EnvConfig | None = None):
+    def __init__(self, config: EnvConfig | None = None, *, auto_reset: bool = True):
         self.config = config = config or EnvConfig()
+        self.auto_reset = auto_reset
         self.device = torch.device(config.device)
         self.num_envs = config.num_envs
         self.num_actions = NUM_ACTIONS
@@ -161,8 +162,10 @@ class CassieEnv:
         """Apply actions (num_envs, 10) for one policy step.
 
         Returns observations (after auto-reset of finished envs), rewards (N,), dones (N,) and
-        extras with ``time_outs`` (N,) (bootstrappable ends: time limit, field edge) and
-        ``log`` (episode statistics of the envs that finished, per reward term).
+        extras with ``time_outs`` (N,) (bootstrappable ends: time limit, field edge),
+        ``terminated`` (N,) (falls and diverged simulations) and ``log`` (episode statistics
+        of the envs that finished, per reward term). With ``auto_reset=False`` finished envs
+        keep their final state until :meth:`reset_envs`.
         """
         actions = self._check_actions(actions)
         targets = actions * self.action_scale + self.neutral_targets
@@ -226,13 +229,27 @@ class CassieEnv:
                 self.commands[ids] = torch.as_tensor(new, dtype=torch.float32, device=self.device)
 
         dones = failed | time_out | diverged
-        extras: dict = {"time_outs": time_out.clone(), "log": {}}
+        extras: dict = {"time_outs": time_out.clone(), "terminated": failed | diverged, "log": {}}
         if bool(dones.any()):
             done_ids = torch.nonzero(dones).flatten()
             extras["log"] = self._episode_log(done_ids, failed, diverged, time_out)
-            self._reset_envs(done_ids.cpu().numpy())
-        extras["log"]["/sim/diverged_total"] = float(self.diverged_total)
+            if self.auto_reset:
+                self._reset_envs(done_ids.cpu().numpy())
+        extras["log"]["Sim/diverged_total"] = float(self.diverged_total)
         return self.get_observations(), rewards, dones, extras
+
+    def reset_envs(self, env_ids: np.ndarray | torch.Tensor) -> TensorDict:
+        """Reset only ``env_ids`` (new randomisation, command and state) and return all observations."""
+        ids = env_ids.cpu().numpy() if isinstance(env_ids, torch.Tensor) else np.asarray(env_ids)
+        ids = np.asarray(ids, dtype=np.int64).ravel()
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise IndexError(f"env ids must lie in [0, {self.num_envs}), got {ids.tolist()}")
+        self._reset_envs(ids)
+        return self.get_observations()
+
+    def seed(self, seed: int) -> None:
+        """Re-seed every random draw of the env (takes effect from the next reset)."""
+        self.rng = np.random.default_rng(seed)
 
     def get_observations(self) -> TensorDict:
         """The configured observation groups as a TensorDict of (num_envs, dim) tensors."""
@@ -331,14 +348,14 @@ class CassieEnv:
         self.diverged_total += diverged_now
         lengths = self.episode_length_buf[done_ids].float()
         log = {
-            "/episode/length_steps": float(lengths.mean()),
-            "/episode/return": float(self.episode_returns[done_ids].mean()),
-            "/episode/fall_fraction": float(failed[done_ids].float().mean()),
-            "/episode/time_out_fraction": float(time_out[done_ids].float().mean()),
-            "/sim/diverged_step": float(diverged_now),
+            "Episode/length_steps": float(lengths.mean()),
+            "Episode/return": float(self.episode_returns[done_ids].mean()),
+            "Episode/fall_fraction": float(failed[done_ids].float().mean()),
+            "Episode/time_out_fraction": float(time_out[done_ids].float().mean()),
+            "Sim/diverged_step": float(diverged_now),
         }
         for name, sums in self.episode_term_sums.items():
-            log[f"/episode_reward/{name}"] = float((sums[done_ids] / lengths).mean())
+            log[f"Episode_Reward/{name}"] = float((sums[done_ids] / lengths).mean())
         return log
 
     def _observe_proprioception(self) -> torch.Tensor:

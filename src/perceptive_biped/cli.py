@@ -1,0 +1,150 @@
+"""``perceptive-biped``: one entry point with subcommands (typed configs via tyro).
+
+Subcommands:
+    demo   random-action rollout of the batched env (until a trained policy ships), printing
+           what happened and optionally writing an MP4 of env 0.
+    info   the observation/action contract: group sizes and the proprioception layout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import tyro
+
+
+@dataclasses.dataclass
+class DemoArgs:
+    """Roll out random PD-target offsets in the batched Cassie environment."""
+
+    num_envs: int = 8
+    """Parallel environments."""
+    steps: int = 200
+    """Policy steps (40 Hz: 200 steps = 5 s of simulated time)."""
+    action_std: float = 0.2
+    """Standard deviation of the random actions (normalised PD-target units)."""
+    seed: int = 0
+    """Seed of the env and the random actions."""
+    sim_hz: float = 2000.0
+    """Physics / PD rate [Hz]."""
+    threads: int = 0
+    """MuJoCo C threads (0 = all cores)."""
+    video: Path | None = None
+    """Write an MP4 of env 0 here (needs an OpenGL backend: EGL or OSMesa when headless)."""
+    json_out: Path | None = None
+    """Also write the summary as JSON here."""
+
+
+def run_demo(args: DemoArgs) -> dict:
+    """Run the random-action demo and return its summary (also printed)."""
+    import numpy as np
+    import torch
+    from tqdm import tqdm
+
+    from perceptive_biped.env import CassieEnv, EnvConfig
+    from perceptive_biped.robot import CassieModelConfig
+
+    config = EnvConfig(
+        num_envs=args.num_envs, seed=args.seed, num_threads=args.threads, model=CassieModelConfig(sim_hz=args.sim_hz)
+    )
+    env = CassieEnv(config)
+    generator = torch.Generator().manual_seed(args.seed)
+    renderer, frames = None, []
+    if args.video is not None:
+        from perceptive_biped.env.render import EnvRenderer
+
+        renderer = EnvRenderer(env, 0, width=640, height=480)
+    episodes = falls = time_outs = 0
+    returns, lengths = [], []
+    start = time.perf_counter()
+    for _ in tqdm(range(args.steps), desc="demo", unit="step", leave=False):
+        actions = torch.randn(env.num_envs, env.num_actions, generator=generator) * args.action_std
+        _, _, dones, extras = env.step(actions)
+        finished = int(dones.sum())
+        if finished:
+            log = extras["log"]
+            episodes += finished
+            falls += int(round(log["Episode/fall_fraction"] * finished))
+            time_outs += int(extras["time_outs"].sum())
+            returns.append(log["Episode/return"])
+            lengths.append(log["Episode/length_steps"])
+        if renderer is not None:
+            frames.append(renderer.render())
+    elapsed = time.perf_counter() - start
+    summary = {
+        "policy": "random actions (no trained policy shipped yet)",
+        "num_envs": args.num_envs,
+        "policy_steps": args.steps,
+        "simulated_s": args.steps * config.model.policy_dt_s,
+        "env_steps_per_s": args.steps * args.num_envs / elapsed,
+        "episodes_finished": episodes,
+        "falls": falls,
+        "time_outs": time_outs,
+        "mean_episode_return": float(np.mean(returns)) if returns else None,
+        "mean_episode_length_steps": float(np.mean(lengths)) if lengths else None,
+        "diverged_simulations": env.diverged_total,
+    }
+    if renderer is not None:
+        import imageio.v2 as imageio
+
+        args.video.parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(args.video, frames, fps=int(config.model.policy_hz), codec="libx264", macro_block_size=1)
+        renderer.close()
+        summary["video"] = str(args.video)
+    print(f"Random-action rollout: {args.num_envs} Cassies x {args.steps} steps ({summary['simulated_s']:.1f} s simulated)")
+    print(f"  {summary['env_steps_per_s']:.0f} env steps/s at {args.sim_hz:.0f} Hz physics")
+    print(f"  episodes finished: {episodes} (falls {falls}, time-outs {time_outs}); diverged sims: {env.diverged_total}")
+    if returns:
+        print(f"  mean return {summary['mean_episode_return']:.2f}, mean length {summary['mean_episode_length_steps']:.1f} steps")
+    if args.json_out is not None:
+        args.json_out.parent.mkdir(parents=True, exist_ok=True)
+        args.json_out.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+@dataclasses.dataclass
+class InfoArgs:
+    """Print the environment's observation and action contract."""
+
+    json: bool = False
+    """Print as JSON."""
+
+
+def run_info(args: InfoArgs) -> dict:
+    """Print observation groups, their sizes and the proprioception layout."""
+    from perceptive_biped.env import GROUP_DIMS, NUM_ACTIONS, PRIVILEGED_LAYOUT, PROPRIOCEPTION_LAYOUT
+    from perceptive_biped.robot import ACTION_SCALE_RAD, MOTOR_NAMES, NEUTRAL_TARGETS_RAD
+
+    info = {
+        "observation_groups": GROUP_DIMS,
+        "proprioception": [{"name": n, "size": s, "meaning": m} for n, s, m in PROPRIOCEPTION_LAYOUT],
+        "privileged": [{"name": n, "size": s, "meaning": m} for n, s, m in PRIVILEGED_LAYOUT],
+        "actions": NUM_ACTIONS,
+        "motors": list(MOTOR_NAMES),
+        "action_scale_rad": ACTION_SCALE_RAD.tolist(),
+        "neutral_targets_rad": NEUTRAL_TARGETS_RAD.tolist(),
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        for group, size in GROUP_DIMS.items():
+            print(f"{group:>15}: {size}")
+        offset = 0
+        for name, size, meaning in PROPRIOCEPTION_LAYOUT:
+            print(f"  proprioception[{offset}:{offset + size}] {name}: {meaning}")
+            offset += size
+    return info
+
+
+def main() -> None:
+    """Console entry point."""
+    args = tyro.extras.subcommand_cli_from_dict({"demo": DemoArgs, "info": InfoArgs}, prog="perceptive-biped")
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info}
+    handlers[type(args)](args)
+
+
+if __name__ == "__main__":
+    main()
