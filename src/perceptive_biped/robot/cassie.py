@@ -235,15 +235,13 @@ def _add_foot_sites_and_sensors(spec: mujoco.MjSpec) -> None:
     for side, site_name in zip(SIDES, FOOT_SITE_NAMES):
         body = spec.body(f"{side}-foot")
         capsule = next(g for g in body.geoms if g.type == mujoco.mjtGeom.mjGEOM_CAPSULE)
-        # the collision capsule runs heel -> toe along its z axis: the site copies its frame
+        # the collision capsule is the sole; its compiled z axis runs heel -> toe (the "to" point
+        # of its fromto is the heel), and the site copies that frame
         fromto = np.array(capsule.fromto, dtype=float)
-        if np.all(np.isfinite(fromto)) and np.any(fromto != 0):
-            start, end = fromto[:3], fromto[3:]
-            site = body.add_site(name=site_name, pos=(start + end) / 2, size=[0.01, 0, 0])
-            site.alt.type = mujoco.mjtOrientation.mjORIENTATION_ZAXIS
-            site.alt.zaxis = end - start
-        else:
-            site = body.add_site(name=site_name, pos=capsule.pos, quat=capsule.quat, size=[0.01, 0, 0])
+        heel, toe = fromto[3:], fromto[:3]
+        site = body.add_site(name=site_name, pos=(heel + toe) / 2, size=[0.01, 0, 0])
+        site.alt.type = mujoco.mjtOrientation.mjORIENTATION_ZAXIS
+        site.alt.zaxis = toe - heel
         contact = spec.add_sensor(
             name=f"{side}-foot-contact",
             type=mujoco.mjtSensor.mjSENS_CONTACT,

@@ -30,6 +30,10 @@ import torch
 
 from perceptive_biped.robot.cassie import CassieModel
 
+RESET_TIME_S = 1.0e3
+"""Simulation clock at reset. MuJoCo's automatic reset restarts the clock at 0, far below this,
+which is how an automatic reset is told apart from normal stepping (its warning counter is not
+exposed by the batch)."""
 MAX_ABS_QVEL = 1.0e3
 """|q̇| beyond this [m/s, rad/s] is treated as a diverged simulation."""
 
@@ -129,7 +133,7 @@ class BatchedPhysics:
             failed[err.ids] = True
             errors = {int(i): self._batch.error(int(i)) for i in err.ids}
         # MuJoCo's automatic reset on bad accelerations restarts the clock at 0
-        auto_reset = self.time < expected_time - 0.5 * self.timestep_s
+        auto_reset = self.time < np.minimum(expected_time, RESET_TIME_S) - 0.5 * self.timestep_s
         bad_state = ~np.isfinite(self.qpos).all(axis=1) | ~np.isfinite(self.qvel).all(axis=1)
         bad_state |= np.abs(self.qvel).max(axis=1, initial=0.0) > MAX_ABS_QVEL
         diverged = failed | auto_reset | bad_state
@@ -145,7 +149,8 @@ class BatchedPhysics:
 
         Each array has one row per id, in the order of ``env_ids``.
         Clears everything else of their state (warm start, applied forces, time) and recomputes
-        their derived quantities and sensors with ``mj_forward``.
+        their derived quantities and sensors with ``mj_forward``. The clock restarts at
+        :data:`RESET_TIME_S`.
         """
         env_ids = self._check_ids(env_ids)
         if env_ids.size == 0:
@@ -158,6 +163,7 @@ class BatchedPhysics:
         self.qpos[env_ids] = qpos
         self.qvel[env_ids] = qvel
         self.ctrl[env_ids] = ctrl
+        self.time[env_ids] = RESET_TIME_S
         self._batch.forward(env_ids)
 
     # -- per-env model fields -------------------------------------------------------------

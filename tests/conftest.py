@@ -1,0 +1,8 @@
+"""Test set-up: point mujoco_menagerie at the offline copy when MENAGERIE_ROOT is unset."""
+
+import os
+from pathlib import Path
+
+_shared = Path(__file__).resolve().parents[1].parent / "shared" / "menagerie"
+if not os.environ.get("MENAGERIE_ROOT") and _shared.is_dir():
+    os.environ["MENAGERIE_ROOT"] = str(_shared)

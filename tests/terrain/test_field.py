@@ -1,0 +1,43 @@
+"""Height queries on MuJoCo's own height-field triangles, checked against mj_ray."""
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from perceptive_biped.robot import CassieModel, CassieModelConfig, HeightFieldConfig
+from perceptive_biped.terrain import TerrainHeights
+
+
+def test_height_at_matches_mj_ray_on_a_rough_field():
+    field = HeightFieldConfig(half_extent_m=2.0, cell_m=0.25)
+    cassie = CassieModel(CassieModelConfig(height_field=field))
+    n = field.num_vertices
+    rng = np.random.default_rng(0)
+    heights = rng.uniform(-1.0, 1.0, (n, n))
+    heights[8:10, :] = 1.5  # a sharp step
+    cassie.model.hfield_data[:] = field.data_from_heights(heights).ravel()
+    data = mujoco.MjData(cassie.model)
+    mujoco.mj_forward(cassie.model, data)
+
+    terrain = TerrainHeights(1, field)
+    terrain.set(np.array([0]), heights[None])
+    points = rng.uniform(-1.95, 1.95, (400, 2))
+    ours = terrain.height_at(torch.as_tensor(points, dtype=torch.float32)[None])[0].numpy()
+    terrain_only = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # geom group 0: the field, not the robot
+    geom = np.array([-1], dtype=np.int32)
+    for (x, y), height in zip(points, ours):
+        distance = mujoco.mj_ray(cassie.model, data, np.array([x, y, 5.0]), np.array([0, 0, -1.0]), terrain_only, 1, -1, geom)
+        assert geom[0] == cassie.indices.terrain_geom
+        assert height == pytest.approx(5.0 - distance, abs=1e-3)
+
+
+def test_height_at_clamps_outside_and_reports_inside():
+    field = HeightFieldConfig(half_extent_m=2.0, cell_m=0.5)
+    terrain = TerrainHeights(2, field)
+    ramp = np.tile(np.arange(field.num_vertices, dtype=float), (field.num_vertices, 1))  # rises along x
+    terrain.set(np.array([1]), ramp[None])
+    xy = torch.tensor([[[10.0, 0.0], [-10.0, 0.0], [0.25, 0.0]]])
+    np.testing.assert_allclose(terrain.height_at(xy.expand(2, -1, -1)).numpy(), [[0, 0, 0], [8, 0, 4.5]])
+    inside = terrain.inside(torch.tensor([[0.0, 0.0], [1.5, 0.0], [0.0, -1.2]]), margin_m=0.6)
+    assert inside.tolist() == [True, False, True]
