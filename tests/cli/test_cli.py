@@ -1,0 +1,42 @@
+"""Console entry point and the throughput benchmark script."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from perceptive_biped.cli import DemoArgs, InfoArgs, run_demo, run_info
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_demo_rollout_reports_what_it_did(tmp_path, capsys):
+    summary = run_demo(DemoArgs(num_envs=2, steps=40, threads=1, json_out=tmp_path / "demo.json"))
+    assert summary["policy_steps"] == 40 and summary["simulated_s"] == 1.0
+    assert summary["episodes_finished"] >= summary["falls"] >= 0
+    assert json.loads((tmp_path / "demo.json").read_text())["num_envs"] == 2
+    assert "Random-action rollout" in capsys.readouterr().out
+
+
+def test_info_lists_the_observation_contract(capsys):
+    info = run_info(InfoArgs(json=True))
+    assert sum(block["size"] for block in info["proprioception"]) == 44
+    assert json.loads(capsys.readouterr().out)["observation_groups"]["heights"] == 636
+
+
+def test_console_script_help():
+    result = subprocess.run([sys.executable, "-m", "perceptive_biped.cli", "--help"], capture_output=True, text=True, check=True)
+    assert "demo" in result.stdout and "info" in result.stdout
+
+
+def test_env_throughput_benchmark_prints_json():
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "env_throughput.py"), "--num-envs", "4", "--seconds", "1", "--threads", "1"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    for key in ("physics_only_steps_per_s", "env_steps_per_s", "ratio", "num_envs", "sim_hz", "threads"):
+        assert key in report
+    assert report["num_envs"] == 4 and report["threads"] == 1 and report["ratio"] > 0

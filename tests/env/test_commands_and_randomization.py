@@ -1,0 +1,80 @@
+"""Command frequencies and domain-randomisation ranges."""
+
+import numpy as np
+import pytest
+
+from perceptive_biped.env import CassieEnv, CommandConfig, DomainRandomizationConfig, EnvConfig
+from perceptive_biped.env.commands import sample_commands
+from perceptive_biped.env.randomization import sample_parameters
+
+
+def classify(commands: np.ndarray) -> np.ndarray:
+    vx, vy, wz = commands.T
+    labels = np.full(len(commands), "random_heading", dtype=object)
+    still = (vx == 0) & (vy == 0)
+    labels[still & (wz == 0)] = "zero"
+    labels[still & (wz != 0)] = "turn_in_place"
+    axis = wz == 0
+    labels[axis & (vx == 1) & (vy == 0)] = "forward"
+    labels[axis & (vx == -1) & (vy == 0)] = "backward"
+    labels[axis & (vx == 0) & (vy == 1)] = "left"
+    labels[axis & (vx == 0) & (vy == -1)] = "right"
+    return labels
+
+
+def test_command_frequencies_match_the_distribution():
+    config = CommandConfig()
+    count = 200_000
+    labels = classify(sample_commands(np.random.default_rng(0), count, config))
+    for name, probability in zip(config.CASES, config.probabilities):
+        frequency = np.mean(labels == name)
+        sigma = np.sqrt(probability * (1 - probability) / count)
+        # the random-heading case lands on an axis with probability 0 (continuous heading)
+        assert abs(frequency - probability) < 5 * sigma + 1e-4, name
+
+
+def test_walking_commands_are_unit_speed_and_yaw_rates_in_the_set():
+    commands = sample_commands(np.random.default_rng(1), 20_000, CommandConfig())
+    speed = np.linalg.norm(commands[:, :2], axis=1)
+    assert set(np.round(speed, 9)) <= {0.0, 1.0}
+    assert set(commands[:, 2]) <= {-1.0, 0.0, 1.0}
+
+
+def test_command_config_validation():
+    with pytest.raises(ValueError, match="sum to 1"):
+        CommandConfig(zero=0.5)
+    with pytest.raises(ValueError, match="forward"):
+        CommandConfig(forward=-0.1, zero=0.71)
+
+
+def test_randomised_parameters_stay_in_range_with_inertia_scaled_like_mass():
+    env = CassieEnv(EnvConfig(num_envs=4, num_threads=1))
+    nominal = env.cassie.nominal
+    config = DomainRandomizationConfig()
+    params = sample_parameters(np.random.default_rng(0), 500, nominal, config)
+    assert params.damping_factor.min() >= 0.5 and params.damping_factor.max() <= 3.5
+    assert params.mass_factor.min() >= 0.5 and params.mass_factor.max() <= 1.7
+    assert params.friction_factor.min() >= 0.5 and params.friction_factor.max() <= 1.1
+    massive = nominal["body_mass"] > 0
+    ratio_mass = params.fields["body_mass"][:, massive] / nominal["body_mass"][massive]
+    ratio_inertia = params.fields["body_inertia"][:, massive] / nominal["body_inertia"][massive]
+    np.testing.assert_allclose(ratio_inertia, np.repeat(ratio_mass[:, :, None], 3, axis=2))
+    ratio_friction = params.fields["geom_friction"] / nominal["geom_friction"]
+    np.testing.assert_allclose(ratio_friction, np.broadcast_to(params.friction_factor[:, None, None], ratio_friction.shape))
+    # the envs' own model copies hold the values drawn at their last reset
+    masses = env.physics.parameters("body_mass")
+    factors = masses[:, massive] / nominal["body_mass"][massive]
+    assert factors.min() >= 0.5 and factors.max() <= 1.7
+    assert len(np.unique(np.round(masses[:, 1], 9))) == 4
+
+
+def test_disabled_randomisation_keeps_nominal_parameters():
+    env = CassieEnv(EnvConfig(num_envs=2, num_threads=1, randomization=DomainRandomizationConfig(enabled=False)))
+    for name in ("body_mass", "dof_damping", "geom_friction"):
+        np.testing.assert_array_equal(env.physics.parameters(name), np.stack([env.cassie.nominal[name]] * 2))
+
+
+@pytest.mark.parametrize("field", ["damping_scale", "mass_scale", "friction_scale"])
+def test_randomisation_config_validation(field):
+    with pytest.raises(ValueError, match=field):
+        DomainRandomizationConfig(**{field: (1.2, 0.8)})

@@ -1,0 +1,223 @@
+"""The batched environment: observations against MuJoCo state, episodes, determinism, bad input."""
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from perceptive_biped.env import GROUP_DIMS, PROPRIOCEPTION_DIM, CassieEnv, EnvConfig
+from perceptive_biped.env import gait
+from perceptive_biped.robot import ACTION_SCALE_RAD, MEASURED_JOINT_NAMES, MOTOR_NAMES, NEUTRAL_TARGETS_RAD
+
+
+def small_env(**overrides) -> CassieEnv:
+    return CassieEnv(EnvConfig(num_envs=overrides.pop("num_envs", 4), num_threads=2, **overrides))
+
+
+def test_proprioception_layout_and_units_against_mujoco_state():
+    env = small_env(observation_groups=("proprioception", "privileged"))
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        obs, *_ = env.step(torch.randn(4, 10, generator=generator) * 0.1)
+    proprio = obs["proprioception"].numpy()
+    assert proprio.shape == (4, PROPRIOCEPTION_DIM)
+    model = env.cassie.model
+    for i in range(4):
+        qpos, qvel = env.physics.qpos[i], env.physics.qvel[i]
+        motor_q = [qpos[model.joint(n).qposadr[0]] for n in MOTOR_NAMES]
+        motor_v = [qvel[model.joint(n).dofadr[0]] for n in MOTOR_NAMES]
+        joint_q = [qpos[model.joint(n).qposadr[0]] for n in MEASURED_JOINT_NAMES]
+        joint_v = [qvel[model.joint(n).dofadr[0]] for n in MEASURED_JOINT_NAMES]
+        np.testing.assert_allclose(proprio[i, 0:10], motor_q, atol=1e-5)
+        np.testing.assert_allclose(proprio[i, 10:20], motor_v, atol=1e-4)
+        np.testing.assert_allclose(proprio[i, 20:26], joint_q, atol=1e-5)
+        np.testing.assert_allclose(proprio[i, 26:32], joint_v, atol=1e-4)
+        # heading-frame quaternion: the world quaternion with its yaw removed (MuJoCo's own algebra)
+        quat = qpos[3:7]
+        yaw = math.atan2(2 * (quat[0] * quat[3] + quat[1] * quat[2]), 1 - 2 * (quat[2] ** 2 + quat[3] ** 2))
+        inverse_yaw, expected = np.zeros(4), np.zeros(4)
+        mujoco.mju_axisAngle2Quat(inverse_yaw, np.array([0.0, 0.0, 1.0]), -yaw)
+        mujoco.mju_mulQuat(expected, inverse_yaw, quat)
+        expected *= np.sign(expected[0])
+        np.testing.assert_allclose(proprio[i, 32:36], expected, atol=1e-5)
+        np.testing.assert_allclose(proprio[i, 36:39], qvel[3:6], atol=1e-4)
+        np.testing.assert_allclose(proprio[i, 39:42], env.commands[i].numpy())
+        phase = int(env.episode_length_buf[i]) % 28 / 28
+        np.testing.assert_allclose(proprio[i, 42:44], [math.sin(2 * math.pi * phase), math.sin(2 * math.pi * (phase + 0.5))], atol=1e-5)
+
+
+def test_heading_frame_orientation_removes_yaw():
+    env = small_env(num_envs=2)
+    obs = env.get_observations()["proprioception"]
+    qpos = env.cassie.home_qpos.copy()
+    rotated = qpos.copy()
+    yaw_quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(yaw_quat, np.array([0.0, 0.0, 1.0]), 2.0)
+    mujoco.mju_mulQuat(rotated[3:7], yaw_quat, qpos[3:7])
+    env.physics.reset(np.array([1]), rotated[None], np.zeros((1, env.cassie.model.nv)), NEUTRAL_TARGETS_RAD[None])
+    env.state = env._read_state()
+    obs = env.get_observations()["proprioception"]
+    np.testing.assert_allclose(obs[0, 32:36].numpy(), obs[1, 32:36].numpy(), atol=1e-6)
+
+
+def test_observation_groups_have_their_sizes_and_unrequested_groups_are_absent():
+    env = small_env(observation_groups=("proprioception", "heights", "noisy_heights", "privileged"))
+    obs = env.get_observations()
+    assert {k: v.shape[1] for k, v in obs.items()} == GROUP_DIMS
+    lean = small_env(observation_groups=("proprioception",))
+    assert list(lean.get_observations().keys()) == ["proprioception"]
+
+
+def test_privileged_group_against_mujoco_state():
+    env = small_env(num_envs=2)
+    for _ in range(2):
+        obs, *_ = env.step(torch.zeros(2, 10))
+    privileged = obs["privileged"].numpy()
+    sensor = env.cassie.indices.sensor
+    for i in range(2):
+        yaw = float(env.state.yaw[i])
+        velocity = env.physics.qvel[i, :3]
+        np.testing.assert_allclose(
+            privileged[i, 0:2],
+            [math.cos(yaw) * velocity[0] + math.sin(yaw) * velocity[1], -math.sin(yaw) * velocity[0] + math.cos(yaw) * velocity[1]],
+            atol=1e-4,
+        )
+        assert privileged[i, 3] == pytest.approx(env.physics.qpos[i, 2], abs=1e-5)  # flat field at z = 0
+        np.testing.assert_allclose(privileged[i, 4:7], env.physics.sensordata[i, sensor["left-foot-contact"]][1:], rtol=1e-5, atol=1e-3)
+
+
+def test_actions_map_to_clipped_pd_targets():
+    env = small_env(num_envs=2)
+    actions = torch.zeros(2, 10)
+    actions[1] = 3.0
+    env.step(actions)
+    np.testing.assert_allclose(env.physics.ctrl[0], NEUTRAL_TARGETS_RAD, atol=1e-6)
+    unclipped = 3.0 * ACTION_SCALE_RAD + NEUTRAL_TARGETS_RAD
+    expected = np.clip(unclipped, env.cassie.model.actuator_ctrlrange[:, 0], env.cassie.model.actuator_ctrlrange[:, 1])
+    np.testing.assert_allclose(env.physics.ctrl[1], expected, atol=1e-6)
+    np.testing.assert_allclose(env.targets[1].numpy(), unclipped, atol=1e-6)
+
+
+def test_gait_clocks_match_the_reference_values():
+    clock = gait.foot_force_clock(28, 0.6)
+    left = [-0.251, -0.022] + [0.0] * 13 + [-0.022, -0.251, -0.749, -0.978] + [-1.0] * 7 + [-0.978, -0.749]
+    np.testing.assert_allclose(clock[0], left, atol=1.5e-3)
+    np.testing.assert_allclose(clock[1], np.roll(clock[0], 14))
+    np.testing.assert_allclose(gait.foot_velocity_clock(28, 0.6), -(clock + 1))
+
+
+def test_same_seed_gives_identical_rollouts_and_another_seed_differs():
+    def rollout(seed: int) -> list[np.ndarray]:
+        env = small_env(seed=seed)
+        generator = torch.Generator().manual_seed(123)
+        out = []
+        for _ in range(60):
+            obs, reward, done, _ = env.step(torch.randn(4, 10, generator=generator) * 0.3)
+            out.append(np.concatenate([obs["proprioception"].numpy().ravel(), reward.numpy(), done.numpy()]))
+        return out
+
+    first, second, other = rollout(7), rollout(7), rollout(8)
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a, b)
+    assert any(not np.array_equal(a, c) for a, c in zip(first, other))
+
+
+def test_two_thousand_random_steps_over_sixteen_envs_stay_finite():
+    env = small_env(num_envs=16, observation_groups=("proprioception", "privileged"))
+    generator = torch.Generator().manual_seed(0)
+    finished = 0
+    for _ in range(2000):
+        obs, reward, done, extras = env.step(torch.randn(16, 10, generator=generator) * 0.5)
+        assert torch.isfinite(reward).all()
+        assert all(torch.isfinite(v).all() for v in obs.values())
+        finished += int(done.sum())
+    assert finished > 16  # random actions fall over and get reset
+    assert env.diverged_total == 0
+
+
+def test_time_outs_end_episodes_at_300_steps_and_are_bootstrappable():
+    env = small_env(num_envs=2, min_pelvis_height_m=0.0, max_pelvis_height_m=3.0)
+    for step in range(1, 301):
+        _, _, done, extras = env.step(torch.zeros(2, 10))
+        if step < 300:
+            assert not done.any()
+    assert done.all() and extras["time_outs"].all() and not extras["terminated"].any()
+    assert extras["log"]["Episode/length_steps"] == 300
+    assert (env.episode_length_buf == 0).all()
+
+
+def test_falls_terminate_without_bootstrapping():
+    env = small_env(num_envs=2, min_pelvis_height_m=2.0)  # standing at 1 m counts as a fall
+    _, _, done, extras = env.step(torch.zeros(2, 10))
+    assert done.all() and extras["terminated"].all() and not extras["time_outs"].any()
+    assert extras["log"]["Episode/fall_fraction"] == 1.0
+
+
+def test_commands_are_redrawn_at_reset_and_once_mid_episode():
+    env = small_env(num_envs=64, min_pelvis_height_m=0.0)
+    first = env.commands.clone()
+    env.command_change_step[:] = 5
+    changed = torch.zeros(64, dtype=torch.bool)
+    for step in range(1, 8):
+        env.step(torch.zeros(64, 10))
+        if step == 4:
+            assert torch.equal(env.commands, first)
+    changed = (env.commands != first).any(dim=1)
+    assert changed.float().mean() > 0.5
+    env.reset()
+    assert (env.commands != first).any(dim=1).float().mean() > 0.5
+
+
+def test_a_diverging_env_is_reset_counted_and_the_batch_continues():
+    env = small_env(num_envs=3)
+    env.physics.qvel[1, :] = np.nan
+    obs, reward, done, extras = env.step(torch.zeros(3, 10))
+    assert done.tolist() == [False, True, False]
+    assert extras["terminated"][1] and not extras["time_outs"][1]
+    assert reward[1] == 0.0
+    assert env.diverged_total == 1 and extras["log"]["Sim/diverged_total"] == 1.0
+    assert env.episode_length_buf[1] == 0 and np.isfinite(env.physics.qvel).all()
+    assert all(torch.isfinite(v).all() for v in obs.values())
+
+
+def test_bad_actions_are_rejected_with_clear_errors_and_leave_state_untouched():
+    env = small_env(num_envs=2)
+    before = env.physics.qpos.copy()
+    with pytest.raises(ValueError, match=r"shape \(2, 10\)"):
+        env.step(torch.zeros(2, 9))
+    bad = torch.zeros(2, 10)
+    bad[1, 3] = float("nan")
+    with pytest.raises(ValueError, match=r"NaN or inf for envs \[1\]"):
+        env.step(bad)
+    bad[1, 3] = float("inf")
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(bad)
+    np.testing.assert_array_equal(env.physics.qpos, before)
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"num_envs": 0}, "num_envs"),
+        ({"episode_length_steps": -5}, "episode_length_steps"),
+        ({"observation_groups": ("proprioception", "camera")}, "camera"),
+        ({"device": "not-a-device"}, "device"),
+        ({"stance_ratio": 1.5}, "stance_ratio"),
+        ({"min_pelvis_height_m": 3.5}, "min_pelvis_height_m"),
+        ({"num_threads": -1}, "num_threads"),
+    ],
+)
+def test_invalid_env_configs_are_rejected(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        dataclasses.replace(EnvConfig(), **overrides)
+
+
+def test_gait_clock_factor_is_validated():
+    env = small_env(num_envs=1)
+    with pytest.raises(ValueError, match="gait clock factor"):
+        env.set_gait_clock_factor(1.5)
+    env.set_gait_clock_factor(0.0)
+    _, _, _, _ = env.step(torch.zeros(1, 10))

@@ -1,0 +1,141 @@
+"""Each reward term on hand-built states against the paper's formulas, computed with math."""
+
+import math
+
+import pytest
+import torch
+
+from perceptive_biped.env.config import RewardConfig
+from perceptive_biped.env.rewards import REWARD_TERMS, RewardInputs, compute_rewards
+
+CFG = RewardConfig()
+
+
+def make_inputs(**overrides) -> RewardInputs:
+    n = 1
+    values = dict(
+        base_lin_vel=torch.zeros(n, 3),
+        base_ang_vel=torch.zeros(n, 3),
+        command=torch.zeros(n, 3),
+        foot_force=torch.zeros(n, 2),
+        foot_speed=torch.zeros(n, 2),
+        foot_axis=torch.tensor([[[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]]),
+        roll=torch.zeros(n),
+        pitch=torch.zeros(n),
+        torque=torch.zeros(n, 10),
+        targets=torch.zeros(n, 10),
+        previous_targets=torch.zeros(n, 10),
+        target_low=-torch.ones(10),
+        target_high=torch.ones(10),
+        force_clock=torch.zeros(n, 2),
+        velocity_clock=torch.zeros(n, 2),
+        first_contact=torch.zeros(n, 2, dtype=torch.bool),
+        air_time=torch.zeros(n, 2),
+        terrain_difficulty=torch.zeros(n),
+        failed=torch.zeros(n, dtype=torch.bool),
+    )
+    values.update({k: torch.as_tensor(v, dtype=values[k].dtype) for k, v in overrides.items()})
+    return RewardInputs(**values)
+
+
+def term(name, **overrides) -> float:
+    return float(REWARD_TERMS[name](make_inputs(**overrides), CFG)[0])
+
+
+def test_clock_terms():
+    assert term("foot_frc", foot_force=[[150.0, 30.0]], force_clock=[[-1.0, -0.25]]) == pytest.approx(
+        math.tanh(-math.pi * 150 / 300) + math.tanh(-math.pi * 0.25 * 30 / 300), rel=1e-6
+    )
+    assert term("foot_vel", foot_speed=[[1.0, 2.0]], velocity_clock=[[-0.5, 0.0]]) == pytest.approx(
+        math.tanh(-math.pi * 0.5 * 1.0 / 2.5), rel=1e-6
+    )
+    assert term("clock_constant") == 1.0
+
+
+def test_airtime_pays_on_first_contact_only_while_walking():
+    contact = dict(first_contact=[[True, False]], air_time=[[0.7, 0.3]])
+    assert term("foot_airtime", command=[[0.0, -1.0, 0.0]], **contact) == pytest.approx(0.2, rel=1e-6)
+    assert term("foot_airtime", command=[[-1.0, 0.0, 0.0]], **contact) == pytest.approx(0.2, rel=1e-6)  # backward counts
+    assert term("foot_airtime", command=[[0.0, 0.0, 1.0]], **contact) == 0.0
+
+
+def test_single_foot():
+    assert term("single_foot", foot_force=[[50.0, 5.0]]) == 1.0
+    assert term("single_foot", foot_force=[[50.0, 50.0]]) == 0.0
+    assert term("single_foot", foot_force=[[0.0, 0.0]]) == 0.0
+
+
+def test_linear_velocity_cases():
+    assert term("lin_vel", base_lin_vel=[[0.3, 0.4, 0.0]]) == pytest.approx(math.exp(-2.5 * 0.25), rel=1e-6)
+    assert term("lin_vel", command=[[1.0, 0.0, 0.0]], base_lin_vel=[[1.2, 0.5, 0.0]]) == 1.0
+    assert term("lin_vel", command=[[0.0, 1.0, 0.0]], base_lin_vel=[[0.9, 0.4, 0.0]]) == pytest.approx(
+        math.exp(-2 * 0.6**2), rel=1e-6
+    )
+
+
+def test_angular_velocity_cases():
+    assert term("ang_vel", base_ang_vel=[[0.0, 0.0, 0.4]]) == pytest.approx(math.exp(-5 * 0.16), rel=1e-6)
+    assert term("ang_vel", command=[[0.0, 0.0, -1.0]], base_ang_vel=[[0.0, 0.0, -1.3]]) == 1.0
+    assert term("ang_vel", command=[[0.0, 0.0, 1.0]], base_ang_vel=[[0.0, 0.0, 0.2]]) == pytest.approx(
+        math.exp(-2 * 0.8**2), rel=1e-6
+    )
+
+
+def test_orthogonal_velocity_is_the_proper_projection():
+    value = term("lin_ort_vel", command=[[1.0, 0.0, 0.0]], base_lin_vel=[[0.7, -0.3, 0.0]])
+    assert value == pytest.approx(math.exp(-5 * 0.3), rel=1e-6)
+
+
+def test_foot_orientation_uses_absolute_tilt_and_the_curriculum_blend():
+    axes = [[[0.8, 0.0, 0.6], [0.8, 0.0, -0.6]]]
+    assert term("foot_orient", foot_axis=axes) == pytest.approx(math.exp(-1.5 * 1.2), rel=1e-6)
+    assert term("foot_orient", foot_axis=axes, terrain_difficulty=[0.25]) == pytest.approx(
+        math.exp(-1.5 * 1.2) * 0.75 + 0.25, rel=1e-6
+    )
+
+
+def test_pelvis_terms():
+    assert term("pelvis_motion", base_lin_vel=[[5.0, 5.0, 0.3]], base_ang_vel=[[0.2, -0.1, 9.0]]) == pytest.approx(
+        math.exp(-(0.09 + 0.04 + 0.01)), rel=1e-6
+    )
+    assert term("pelvis_orient", roll=[0.1], pitch=[-0.2]) == pytest.approx(math.exp(-3 * 0.3), rel=1e-6)
+
+
+def test_torque_action_and_limit_terms():
+    torques = [[10.0, -20.0] + [0.0] * 8]
+    assert term("torque", torque=torques) == pytest.approx(math.exp(-0.02 * 3.0), rel=1e-6)
+    assert term("action", targets=[[0.5] + [0.0] * 9], previous_targets=[[-0.5] + [0.0] * 9]) == pytest.approx(
+        math.exp(-5 * 0.1), rel=1e-6
+    )
+    assert term("action_limit", targets=[[1.5, -1.25] + [0.0] * 8]) == pytest.approx(-0.75, rel=1e-6)
+    assert term("termination", failed=[True]) == -1.0
+    assert term("lin_vel_mse", command=[[1.0, 0.0, 0.0]], base_lin_vel=[[0.5, 0.5, 0.0]]) == pytest.approx(
+        math.exp(-2.5 * 0.5), rel=1e-6
+    )
+
+
+def test_total_follows_the_paper_formula_and_the_gait_switch():
+    inputs = make_inputs(
+        foot_force=[[100.0, 20.0]],
+        force_clock=[[-1.0, 0.0]],
+        first_contact=[[True, False]],
+        air_time=[[0.6, 0.0]],
+        command=[[1.0, 0.0, 0.0]],
+        base_lin_vel=[[0.5, 0.0, 0.0]],
+    )
+    for c_r in (1.0, 0.0, 0.3):
+        total, terms = compute_rewards(inputs, CFG, c_r)
+        expected = 0.0
+        for name, weight in CFG.weights().items():
+            gate = c_r if name in CFG.CLOCK_TERMS else (1 - c_r) if name in CFG.AIRTIME_TERMS else 1.0
+            expected += weight * gate * float(REWARD_TERMS[name](inputs, CFG)[0])
+        assert float(total[0]) == pytest.approx(expected, rel=1e-6)
+        assert ("foot_airtime" in terms) == (c_r < 1.0)
+        assert ("foot_frc" in terms) == (c_r > 0.0)
+
+
+def test_reward_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="lin_vel"):
+        RewardConfig(lin_vel=float("nan"))
+    with pytest.raises(ValueError, match="contact_threshold_n"):
+        RewardConfig(contact_threshold_n=0.0)
