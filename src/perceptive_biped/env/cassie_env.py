@@ -10,9 +10,13 @@ No per-env Python loop runs on the step path; resets loop only over the model co
 envs being reset (to write their randomised parameters).
 
 Observation groups (DESIGN.md §1): ``proprioception`` (44), ``heights`` (2×318 flattened,
-terrain height minus pelvis height; zeros until the sensing issue), ``noisy_heights``
+left foot first: terrain height minus pelvis height, sampled around each foot body origin and
+rotated by pelvis yaw), ``noisy_heights``
 (2×318; zeros until then) and ``privileged`` (:data:`PRIVILEGED_LAYOUT`). Only the groups in
 ``EnvConfig.observation_groups`` are computed.
+
+Terrain: every env's field is flat until :meth:`CassieEnv.set_terrain` writes one (the terrain
+generators and curriculum of the next issue will call it at reset).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from perceptive_biped.env.rewards import RewardInputs, compute_rewards
 from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_quat, rotate_into_heading, yaw_from_quat
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD, SIDES, CassieModel
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
+from perceptive_biped.sensing.heights import FootHeightSampler
 from perceptive_biped.sim.batched import BatchedPhysics
 from perceptive_biped.terrain.field import TerrainHeights
 
@@ -82,6 +87,7 @@ class CassieState:
     joint_pos: torch.Tensor  # (N, 6) rad
     joint_vel: torch.Tensor  # (N, 6) rad/s
     foot_force: torch.Tensor  # (N, 2, 3) N, world
+    foot_origin: torch.Tensor  # (N, 2, 3) m, world: foot body origins
     foot_pos: torch.Tensor  # (N, 2, 3) m, world
     foot_lin_vel: torch.Tensor  # (N, 2, 3) m/s, world
     foot_axis: torch.Tensor  # (N, 2, 3) heel→toe unit vector, world
@@ -106,6 +112,7 @@ class CassieEnv:
         self.cassie = CassieModel(config.model, visual=False)
         self.physics = BatchedPhysics(self.cassie, config.num_envs, config.num_threads)
         self.terrain = TerrainHeights(config.num_envs, config.model.height_field, self.device)
+        self.height_sampler = FootHeightSampler(self.terrain)
         self.rng = np.random.default_rng(config.seed)
         self.gait_clock_factor = float(config.gait_clock_factor)
 
@@ -121,6 +128,7 @@ class CassieEnv:
             )
 
         self._foot_force_idx = foot_sensor("contact", skip=1)  # after the "found" count
+        self._foot_origin_idx = foot_sensor("origin")
         self._foot_pos_idx = foot_sensor("pos")
         self._foot_vel_idx = foot_sensor("linvel")
         self._foot_axis_idx = foot_sensor("axis")
@@ -247,6 +255,18 @@ class CassieEnv:
         self._reset_envs(ids)
         return self.get_observations()
 
+    def set_terrain(self, env_ids: np.ndarray | torch.Tensor, heights_m: np.ndarray) -> None:
+        """Give ``env_ids`` new terrain: heights [m] (len(env_ids), rows, cols), rows along +y.
+
+        Writes both the physics fields and the env's height queries; takes effect for contact
+        at once and for the spawn height at the envs' next reset. Heights outside the field's
+        range raise before anything is written.
+        """
+        ids = env_ids.cpu().numpy() if isinstance(env_ids, torch.Tensor) else np.asarray(env_ids)
+        ids = np.asarray(ids, dtype=np.int64).ravel()
+        self.physics.set_heights(ids, heights_m)
+        self.terrain.set(ids, heights_m)
+
     def seed(self, seed: int) -> None:
         """Re-seed every random draw of the env (takes effect from the next reset)."""
         self.rng = np.random.default_rng(seed)
@@ -295,6 +315,7 @@ class CassieEnv:
             joint_pos=qpos[:, self._joint_qpos],
             joint_vel=qvel[:, self._joint_qvel],
             foot_force=sensors[:, self._foot_force_idx],
+            foot_origin=sensors[:, self._foot_origin_idx],
             foot_pos=sensors[:, self._foot_pos_idx],
             foot_lin_vel=sensors[:, self._foot_vel_idx],
             foot_axis=sensors[:, self._foot_axis_idx],
@@ -378,7 +399,9 @@ class CassieEnv:
         )
 
     def _observe_heights(self) -> torch.Tensor:
-        return torch.zeros(self.num_envs, HEIGHTS_DIM, device=self.device)
+        s = self.state
+        heights = self.height_sampler.sample(s.foot_origin[..., :2], s.yaw, s.base_pos[:, 2])
+        return heights.reshape(self.num_envs, HEIGHTS_DIM)
 
     def _observe_noisy_heights(self) -> torch.Tensor:
         return torch.zeros(self.num_envs, HEIGHTS_DIM, device=self.device)

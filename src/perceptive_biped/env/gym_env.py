@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from perceptive_biped.env.cassie_env import HEIGHTS_DIM, NUM_ACTIONS, PRIVILEGED_DIM, PROPRIOCEPTION_DIM, CassieEnv
+from perceptive_biped.env.cassie_env import NUM_ACTIONS, PRIVILEGED_DIM, PROPRIOCEPTION_DIM, CassieEnv
 from perceptive_biped.env.config import OBSERVATION_GROUPS, EnvConfig
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 
@@ -49,7 +49,6 @@ class PerceptiveCassieEnv(gym.Env):
             }
         )
         self.action_space = gym.spaces.Box(-ACTION_BOUND, ACTION_BOUND, shape=(NUM_ACTIONS,), dtype=np.float32)
-        assert HEIGHTS_DIM == 2 * HEIGHT_POINTS_PER_FOOT
 
     def _convert(self, observations) -> dict[str, np.ndarray]:
         out = {}

@@ -10,8 +10,9 @@ Edits, and why:
   runs inside MuJoCo at the physics rate, which is what the paper's 2 kHz PD loop does.
 * The ``floor`` plane is replaced by a height field (``terrain``) that each environment
   overwrites with its own terrain; it is flat at creation.
-* Sensors are added for each foot: contact with the terrain (found flag + net force in the
-  world frame), foot-site position, linear velocity and length axis. The pelvis IMU
+* Sensors are added for each foot: contact with the terrain (contact count + net force in the
+  world frame), the foot body origin (centre of the height-sample pattern), and the sole site's
+  position, linear velocity and heel→toe axis. The pelvis IMU
   (framequat, gyro) is the model's own.
 * Training copies discard visuals (23 MB → 0.5 MB per copy, bit-identical dynamics).
 
@@ -21,6 +22,7 @@ delay are not modelled.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 from functools import cached_property
@@ -255,6 +257,13 @@ def _add_foot_sites_and_sensors(spec: mujoco.MjSpec) -> None:
         )
         netforce = 3  # MuJoCo's contact-sensor reduce mode "netforce"
         contact.intprm = [found_and_force, netforce, 1]
+        # the foot body origin (foot-joint pivot): the centre of the height-sample pattern
+        spec.add_sensor(
+            name=f"{side}-foot-origin",
+            type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+            objtype=mujoco.mjtObj.mjOBJ_XBODY,
+            objname=f"{side}-foot",
+        )
         for kind, sensor_type in (
             ("pos", mujoco.mjtSensor.mjSENS_FRAMEPOS),
             ("linvel", mujoco.mjtSensor.mjSENS_FRAMELINVEL),
@@ -287,10 +296,6 @@ class CassieIndices:
     @classmethod
     def from_model(cls, model: mujoco.MjModel) -> "CassieIndices":
         """Resolve every index by name; fails loudly if the model lacks one."""
-
-        def joint(name: str) -> mujoco._structs._MjModelJointViews:
-            return model.joint(name)
-
         actuator_joints = [model.actuator(name).trnid[0] for name in MOTOR_NAMES]
         sensor = {}
         for i in range(model.nsensor):
@@ -299,8 +304,8 @@ class CassieIndices:
         return cls(
             motor_qpos=np.array([model.jnt_qposadr[j] for j in actuator_joints]),
             motor_qvel=np.array([model.jnt_dofadr[j] for j in actuator_joints]),
-            measured_qpos=np.array([joint(n).qposadr[0] for n in MEASURED_JOINT_NAMES]),
-            measured_qvel=np.array([joint(n).dofadr[0] for n in MEASURED_JOINT_NAMES]),
+            measured_qpos=np.array([model.joint(n).qposadr[0] for n in MEASURED_JOINT_NAMES]),
+            measured_qvel=np.array([model.joint(n).dofadr[0] for n in MEASURED_JOINT_NAMES]),
             actuator_joint_range_rad=np.array([model.actuator(n).ctrlrange for n in MOTOR_NAMES]),
             torque_limit_nm=np.array([model.actuator(n).forcerange[1] for n in MOTOR_NAMES]),
             sensor=sensor,
@@ -337,8 +342,6 @@ class CassieModel:
 
     def copy_model(self) -> mujoco.MjModel:
         """An independent copy of the compiled model (own terrain data and parameters)."""
-        import copy
-
         return copy.copy(self.model)
 
 

@@ -1,10 +1,13 @@
-"""Foot height sensing (the 318-point ring pattern per foot) and its noise model.
+"""Foot height sensing: the reference's 318-point ring pattern around each foot.
 
-Until the sensing issue lands, the ``heights`` and ``noisy_heights`` observation groups are
-zeros of the final shape, so policies and adapters already see the real layout.
+Heights are terrain height minus pelvis height [m] (≈ −1 m on flat ground), sampled on MuJoCo's
+own height-field triangles. The noise model (``noisy_heights``) comes with the sensing issue;
+until then that group is zeros of the final shape.
 """
 
-HEIGHT_POINTS_PER_FOOT = 318
-"""Samples per foot in the reference's 16-ring pattern (radii 0.08–0.98 m)."""
+from perceptive_biped.sensing.pattern import RING_POINTS, RING_RADII_M, foot_pattern
 
-__all__ = ["HEIGHT_POINTS_PER_FOOT"]
+HEIGHT_POINTS_PER_FOOT = sum(RING_POINTS)
+"""Samples per foot in the reference's 16-ring pattern (318)."""
+
+__all__ = ["HEIGHT_POINTS_PER_FOOT", "RING_POINTS", "RING_RADII_M", "foot_pattern"]
