@@ -37,11 +37,20 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="duration of each measurement")
     parser.add_argument("--threads", type=int, default=2, help="MuJoCo C threads (0 = all cores)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--groups",
+        default="proprioception,privileged",
+        help="comma-separated observation groups computed every step (e.g. add 'heights' for a teacher)",
+    )
     args = parser.parse_args()
 
     torch.set_num_threads(1)  # the env's torch ops are tiny; leave the cores to MuJoCo's threads
     config = EnvConfig(
-        num_envs=args.num_envs, num_threads=args.threads, seed=args.seed, model=CassieModelConfig(sim_hz=args.sim_hz)
+        num_envs=args.num_envs,
+        num_threads=args.threads,
+        seed=args.seed,
+        model=CassieModelConfig(sim_hz=args.sim_hz),
+        observation_groups=tuple(g.strip() for g in args.groups.split(",") if g.strip()),
     )
     env = CassieEnv(config)
     generator = torch.Generator().manual_seed(args.seed)
@@ -88,6 +97,7 @@ def main() -> None:
                 "sim_hz": args.sim_hz,
                 "substeps": config.model.substeps,
                 "threads": env.physics.num_threads,
+                "observation_groups": list(config.observation_groups),
                 "seconds_each": args.seconds,
                 "env_overhead_ms_per_step": round(1e3 * (env_s - in_physics_s) / env_calls, 3),
                 "diverged_simulations": env.diverged_total,

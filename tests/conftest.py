@@ -6,3 +6,7 @@ from pathlib import Path
 _shared = Path(__file__).resolve().parents[1].parent / "shared" / "menagerie"
 if not os.environ.get("MENAGERIE_ROOT") and _shared.is_dir():
     os.environ["MENAGERIE_ROOT"] = str(_shared)
+
+# MuJoCo picks its GL backend when first imported: headless test runs render through EGL
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")

@@ -248,11 +248,7 @@ class CassieEnv:
 
     def reset_envs(self, env_ids: np.ndarray | torch.Tensor) -> TensorDict:
         """Reset only ``env_ids`` (new randomisation, command and state) and return all observations."""
-        ids = env_ids.cpu().numpy() if isinstance(env_ids, torch.Tensor) else np.asarray(env_ids)
-        ids = np.asarray(ids, dtype=np.int64).ravel()
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise IndexError(f"env ids must lie in [0, {self.num_envs}), got {ids.tolist()}")
-        self._reset_envs(ids)
+        self._reset_envs(self._env_ids(env_ids))
         return self.get_observations()
 
     def set_terrain(self, env_ids: np.ndarray | torch.Tensor, heights_m: np.ndarray) -> None:
@@ -262,8 +258,7 @@ class CassieEnv:
         at once and for the spawn height at the envs' next reset. Heights outside the field's
         range raise before anything is written.
         """
-        ids = env_ids.cpu().numpy() if isinstance(env_ids, torch.Tensor) else np.asarray(env_ids)
-        ids = np.asarray(ids, dtype=np.int64).ravel()
+        ids = self._env_ids(env_ids)
         self.physics.set_heights(ids, heights_m)
         self.terrain.set(ids, heights_m)
 
@@ -285,6 +280,13 @@ class CassieEnv:
         self.gait_clock_factor = float(factor)
 
     # -- internals --------------------------------------------------------------------------
+    def _env_ids(self, env_ids: np.ndarray | torch.Tensor) -> np.ndarray:
+        ids = env_ids.cpu().numpy() if isinstance(env_ids, torch.Tensor) else np.asarray(env_ids)
+        ids = np.asarray(ids, dtype=np.int64).ravel()
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise IndexError(f"env ids must lie in [0, {self.num_envs}), got {ids.tolist()}")
+        return ids
+
     def _check_actions(self, actions: torch.Tensor) -> torch.Tensor:
         if not isinstance(actions, torch.Tensor):
             actions = torch.as_tensor(np.asarray(actions, dtype=np.float32))

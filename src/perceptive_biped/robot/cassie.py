@@ -361,17 +361,3 @@ def per_motor(per_leg: tuple[float, ...]) -> np.ndarray:
     """Repeat a per-leg tuple for both legs, in ``MOTOR_NAMES`` order."""
     return np.array(list(per_leg) * len(SIDES), dtype=float)
 
-
-__all__ = [
-    "ACTION_SCALE_RAD",
-    "CassieIndices",
-    "CassieModel",
-    "CassieModelConfig",
-    "HeightFieldConfig",
-    "MEASURED_JOINT_NAMES",
-    "MOTOR_NAMES",
-    "NEUTRAL_TARGETS_RAD",
-    "build_cassie_spec",
-    "pd_torque",
-    "per_motor",
-]
