@@ -93,6 +93,7 @@ class CassieState:
     foot_axis: torch.Tensor  # (N, 2, 3) heel→toe unit vector, world
     torque: torch.Tensor  # (N, 10) N·m
     yaw: torch.Tensor  # (N,) rad
+    pelvis_height: torch.Tensor  # (N,) m above the terrain under the pelvis
 
 
 class CassieEnv:
@@ -193,8 +194,7 @@ class CassieEnv:
         air_time_at_contact = self.air_time.clone()
         self.air_time *= ~in_contact
 
-        pelvis_height = state.base_pos[:, 2] - self.terrain.height_at(state.base_pos[:, None, :2])[:, 0]
-        failed = (pelvis_height < cfg.min_pelvis_height_m) | (pelvis_height > cfg.max_pelvis_height_m)
+        failed = (state.pelvis_height < cfg.min_pelvis_height_m) | (state.pelvis_height > cfg.max_pelvis_height_m)
         diverged = torch.as_tensor(diverged_np, device=self.device)
         failed &= ~diverged
         off_field = ~self.terrain.inside(state.base_pos[:, :2], cfg.field_margin_m)
@@ -323,6 +323,7 @@ class CassieEnv:
             foot_axis=sensors[:, self._foot_axis_idx],
             torque=v["actuator_force"].to(self.device, torch.float32),
             yaw=yaw_from_quat(quat),
+            pelvis_height=qpos[:, 2] - self.terrain.height_at(qpos[:, None, :2])[:, 0],
         )
 
     def _reset_envs(self, env_ids: np.ndarray) -> None:
@@ -410,14 +411,13 @@ class CassieEnv:
 
     def _observe_privileged(self) -> torch.Tensor:
         s = self.state
-        pelvis_height = s.base_pos[:, 2] - self.terrain.height_at(s.base_pos[:, None, :2])[:, 0]
         yaw_per_foot = s.yaw[:, None].expand(-1, 2)
         foot_vel = rotate_into_heading(s.foot_lin_vel, yaw_per_foot)
         foot_rel = rotate_into_heading(s.foot_pos - s.base_pos[:, None], yaw_per_foot)
         return torch.cat(
             (
                 rotate_into_heading(s.base_lin_vel_world, s.yaw),
-                pelvis_height[:, None],
+                s.pelvis_height[:, None],
                 s.foot_force.reshape(self.num_envs, 6),
                 foot_vel.reshape(self.num_envs, 6),
                 foot_rel.reshape(self.num_envs, 6),
