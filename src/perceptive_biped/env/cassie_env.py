@@ -36,7 +36,7 @@ from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_q
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD, SIDES, CassieModel
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 from perceptive_biped.sensing.heights import FootHeightSampler
-from perceptive_biped.sim.batched import BatchedPhysics
+from perceptive_biped.sim.batched import BatchedPhysics, as_env_ids
 from perceptive_biped.terrain.field import TerrainHeights
 
 NUM_ACTIONS = 10
@@ -248,7 +248,7 @@ class CassieEnv:
 
     def reset_envs(self, env_ids: np.ndarray | torch.Tensor) -> TensorDict:
         """Reset only ``env_ids`` (new randomisation, command and state) and return all observations."""
-        self._reset_envs(self._env_ids(env_ids))
+        self._reset_envs(as_env_ids(env_ids, self.num_envs))
         return self.get_observations()
 
     def set_terrain(self, env_ids: np.ndarray | torch.Tensor, heights_m: np.ndarray) -> None:
@@ -258,7 +258,7 @@ class CassieEnv:
         at once and for the spawn height at the envs' next reset. Heights outside the field's
         range raise before anything is written.
         """
-        ids = self._env_ids(env_ids)
+        ids = as_env_ids(env_ids, self.num_envs)
         self.physics.set_heights(ids, heights_m)
         self.terrain.set(ids, heights_m)
 
@@ -280,13 +280,6 @@ class CassieEnv:
         self.gait_clock_factor = float(factor)
 
     # -- internals --------------------------------------------------------------------------
-    def _env_ids(self, env_ids: np.ndarray | torch.Tensor) -> np.ndarray:
-        ids = env_ids.cpu().numpy() if isinstance(env_ids, torch.Tensor) else np.asarray(env_ids)
-        ids = np.asarray(ids, dtype=np.int64).ravel()
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise IndexError(f"env ids must lie in [0, {self.num_envs}), got {ids.tolist()}")
-        return ids
-
     def _check_actions(self, actions: torch.Tensor) -> torch.Tensor:
         if not isinstance(actions, torch.Tensor):
             actions = torch.as_tensor(np.asarray(actions, dtype=np.float32))

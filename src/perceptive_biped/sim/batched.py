@@ -60,6 +60,16 @@ class PhysicsBackend(Protocol):
         """State arrays as torch tensors (zero-copy where the device allows)."""
 
 
+def as_env_ids(env_ids: np.ndarray | torch.Tensor, num_envs: int) -> np.ndarray:
+    """Env indices (array, list or tensor) as a flat int64 array; IndexError outside [0, num_envs)."""
+    if isinstance(env_ids, torch.Tensor):
+        env_ids = env_ids.cpu().numpy()
+    ids = np.asarray(env_ids, dtype=np.int64).ravel()
+    if ids.size and (ids.min() < 0 or ids.max() >= num_envs):
+        raise IndexError(f"env ids must lie in [0, {num_envs}), got {ids.tolist()}")
+    return ids
+
+
 @dataclasses.dataclass
 class StepReport:
     """Diagnostics of the most recent :meth:`BatchedPhysics.step`."""
@@ -235,7 +245,4 @@ class BatchedPhysics:
         return data
 
     def _check_ids(self, env_ids: np.ndarray) -> np.ndarray:
-        env_ids = np.asarray(env_ids, dtype=np.int64).ravel()
-        if env_ids.size and (env_ids.min() < 0 or env_ids.max() >= self.num_envs):
-            raise IndexError(f"env ids must lie in [0, {self.num_envs}), got {env_ids.tolist()}")
-        return env_ids
+        return as_env_ids(env_ids, self.num_envs)
