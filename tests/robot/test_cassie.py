@@ -106,7 +106,7 @@ def test_height_field_replaces_the_plane_and_is_flat_at_zero(cassie):
     elevation = model.geom_pos[cassie.indices.terrain_geom][2] + model.hfield_size[0][2] * model.hfield_data
     np.testing.assert_allclose(elevation, 0.0, atol=1e-6)
     with pytest.raises(ValueError, match="outside"):
-        field.data_from_heights(np.array([2.5]))
+        field.data_from_heights(np.array([3.5]))
 
 
 def test_home_pose_stands_on_the_field_with_neutral_targets(cassie):

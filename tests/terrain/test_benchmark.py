@@ -46,4 +46,4 @@ def test_bad_benchmark_sizes_are_rejected():
     with pytest.raises(ValueError, match="step height"):
         step_terrain(-0.1, FIELD)
     with pytest.raises(ValueError, match="stair rise"):
-        stair_descent_terrain(0.3, FIELD)
+        stair_descent_terrain(0.35, FIELD)

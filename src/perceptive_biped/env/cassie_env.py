@@ -36,8 +36,11 @@ from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_q
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD, SIDES, CassieModel
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 from perceptive_biped.sensing.heights import FootHeightSampler
+from perceptive_biped.sensing.noise import HeightNoise
 from perceptive_biped.sim.batched import BatchedPhysics, as_env_ids
+from perceptive_biped.terrain.curriculum import TerrainCurriculum
 from perceptive_biped.terrain.field import TerrainHeights
+from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
 
 NUM_ACTIONS = 10
 PROPRIOCEPTION_LAYOUT = (
@@ -114,6 +117,13 @@ class CassieEnv:
         self.physics = BatchedPhysics(self.cassie, config.num_envs, config.num_threads)
         self.terrain = TerrainHeights(config.num_envs, config.model.height_field, self.device)
         self.height_sampler = FootHeightSampler(self.terrain)
+        self.curriculum = TerrainCurriculum(config.terrain, config.num_envs, self.device)
+        self.height_noise = None
+        if "noisy_heights" in config.observation_groups:
+            # its own stream, so asking for noisy heights leaves every other draw unchanged
+            self.height_noise = HeightNoise(
+                config.height_noise, config.num_envs, config.episode_length_steps, config.seed + 1, self.device
+            )
         self.rng = np.random.default_rng(config.seed)
         self.gait_clock_factor = float(config.gait_clock_factor)
 
@@ -154,6 +164,11 @@ class CassieEnv:
         self.previous_targets = self.targets.clone()
         self.air_time = torch.zeros(n, 2, device=dev)
         self.terrain_difficulty = torch.zeros(n, device=dev)
+        """Difficulty each env's current terrain was generated with."""
+        self.terrain_type = torch.zeros(n, dtype=torch.long, device=dev)
+        """Index into ``TERRAIN_TYPES`` of each env's current terrain."""
+        self._field_is_flat = np.ones(n, dtype=bool)
+        self.commanded_distance = torch.zeros(n, device=dev)
         self.randomization_factors = torch.ones(n, 4, device=dev)
         self.episode_returns = torch.zeros(n, device=dev)
         self.episode_term_sums = {name: torch.zeros(n, device=dev) for name in config.rewards.TERMS}
@@ -229,6 +244,9 @@ class CassieEnv:
         for name, value in terms.items():
             self.episode_term_sums[name] += torch.where(diverged, torch.zeros_like(value), value)
 
+        self.commanded_distance += torch.linalg.vector_norm(self.commands[:, :2], dim=-1) * self.policy_dt_s
+        if self.height_noise is not None:
+            self.height_noise.advance(self.episode_length_buf)
         if cfg.commands.resample_during_episode:
             change = self.episode_length_buf == self.command_change_step
             if bool(change.any()):
@@ -241,6 +259,10 @@ class CassieEnv:
         if bool(dones.any()):
             done_ids = torch.nonzero(dones).flatten()
             extras["log"] = self._episode_log(done_ids, failed, diverged, time_out)
+            walked = torch.linalg.vector_norm(state.base_pos[done_ids, :2], dim=-1)
+            goal = self.commanded_distance[done_ids]
+            progressed = (goal > 0) & (walked >= cfg.terrain.progress_fraction * goal) & ~failed[done_ids]
+            self.curriculum.episode_end(done_ids, progressed, failed[done_ids])
             if self.auto_reset:
                 self._reset_envs(done_ids.cpu().numpy())
         extras["log"]["Sim/diverged_total"] = float(self.diverged_total)
@@ -261,10 +283,17 @@ class CassieEnv:
         ids = as_env_ids(env_ids, self.num_envs)
         self.physics.set_heights(ids, heights_m)
         self.terrain.set(ids, heights_m)
+        self._field_is_flat[ids] = ~np.any(np.asarray(heights_m) != 0, axis=(1, 2))
+
+    def set_env_steps(self, env_steps: int) -> None:
+        """Tell the terrain curriculum how many env steps training has taken (next resets use it)."""
+        self.curriculum.set_env_steps(env_steps)
 
     def seed(self, seed: int) -> None:
         """Re-seed every random draw of the env (takes effect from the next reset)."""
         self.rng = np.random.default_rng(seed)
+        if self.height_noise is not None:
+            self.height_noise.generator.manual_seed(int(seed) + 1)
 
     def get_observations(self) -> TensorDict:
         """The configured observation groups as a TensorDict of (num_envs, dim) tensors."""
@@ -340,6 +369,8 @@ class CassieEnv:
         ids = torch.as_tensor(env_ids, device=self.device)
         self.randomization_factors[ids] = torch.as_tensor(factors, dtype=torch.float32, device=self.device)
 
+        if cfg.terrain.enabled:
+            self._regenerate_terrain(env_ids, ids)
         qpos = np.repeat(self._home_qpos[None], count, axis=0)
         spawn_height = self.terrain.height_at(torch.zeros(count, 1, 2, device=self.device), ids)[:, 0]
         qpos[:, 2] += spawn_height.cpu().numpy()
@@ -349,6 +380,7 @@ class CassieEnv:
         self.targets[ids] = self.neutral_targets
         self.previous_targets[ids] = self.neutral_targets
         self.air_time[ids] = 0.0
+        self.commanded_distance[ids] = 0.0
         self.episode_returns[ids] = 0.0
         for sums in self.episode_term_sums.values():
             sums[ids] = 0.0
@@ -356,7 +388,28 @@ class CassieEnv:
         self.commands[ids] = torch.as_tensor(commands, dtype=torch.float32, device=self.device)
         change = self.rng.integers(1, cfg.episode_length_steps, size=count)
         self.command_change_step[ids] = torch.as_tensor(change, device=self.device)
+        if self.height_noise is not None:
+            self.height_noise.reset(ids)
         self.state = self._read_state()
+
+    def _regenerate_terrain(self, env_ids: np.ndarray, ids: torch.Tensor) -> None:
+        """Draw each reset env's terrain type and build it at its curriculum difficulty."""
+        names, probabilities = self.config.terrain.probabilities()
+        choice = self.rng.choice(len(names), size=len(env_ids), p=probabilities)
+        difficulty = self.curriculum.difficulty[ids].cpu().numpy()
+        field = self.config.model.height_field
+        changed, heights = [], []
+        for k, env in enumerate(env_ids):
+            flat = names[choice[k]] == "flat" or difficulty[k] == 0.0
+            if flat and self._field_is_flat[env]:
+                continue  # nothing to write: the field is already flat
+            heights.append(np.zeros((field.num_vertices,) * 2) if flat else generate_terrain(names[choice[k]], self.rng, field, float(difficulty[k])))
+            changed.append(env)
+        if changed:
+            self.set_terrain(np.array(changed), np.stack(heights))
+        type_index = torch.as_tensor([TERRAIN_TYPES.index(names[c]) for c in choice], device=self.device)
+        self.terrain_type[ids] = type_index
+        self.terrain_difficulty[ids] = torch.as_tensor(difficulty, dtype=torch.float32, device=self.device)
 
     def _episode_log(
         self, done_ids: torch.Tensor, failed: torch.Tensor, diverged: torch.Tensor, time_out: torch.Tensor
@@ -370,6 +423,7 @@ class CassieEnv:
             "Episode/fall_fraction": float(failed[done_ids].float().mean()),
             "Episode/time_out_fraction": float(time_out[done_ids].float().mean()),
             "Sim/diverged_step": float(diverged_now),
+            "Terrain/mean_difficulty": float(self.terrain_difficulty[done_ids].mean()),
         }
         for name, sums in self.episode_term_sums.items():
             log[f"Episode_Reward/{name}"] = float((sums[done_ids] / lengths).mean())
@@ -400,7 +454,9 @@ class CassieEnv:
         return heights.reshape(self.num_envs, HEIGHTS_DIM)
 
     def _observe_noisy_heights(self) -> torch.Tensor:
-        return torch.zeros(self.num_envs, HEIGHTS_DIM, device=self.device)
+        s = self.state
+        noisy = self.height_noise.sample(self.height_sampler, s.foot_origin[..., :2], s.yaw, s.base_pos[:, 2])
+        return noisy.reshape(self.num_envs, HEIGHTS_DIM)
 
     def _observe_privileged(self) -> torch.Tensor:
         s = self.state

@@ -11,6 +11,8 @@ import dataclasses
 import math
 
 from perceptive_biped.robot.cassie import CassieModelConfig
+from perceptive_biped.sensing.noise import HeightNoiseConfig
+from perceptive_biped.terrain.curriculum import TerrainConfig
 
 OBSERVATION_GROUPS = ("proprioception", "heights", "noisy_heights", "privileged")
 """Observation groups, named the same in rsl_rl TensorDicts and gymnasium Dicts."""
@@ -152,6 +154,8 @@ class EnvConfig:
     """The batched Cassie locomotion environment.
 
     Attributes:
+        terrain: terrain types, weights and curriculum (flat while the difficulty is 0).
+        height_noise: the noise model behind ``noisy_heights``.
         num_envs: parallel environments.
         seed: seeds every random draw of the env (commands, randomisation, resets).
         device: torch device of the env logic and returned tensors.
@@ -171,6 +175,8 @@ class EnvConfig:
     commands: CommandConfig = dataclasses.field(default_factory=CommandConfig)
     randomization: DomainRandomizationConfig = dataclasses.field(default_factory=DomainRandomizationConfig)
     rewards: RewardConfig = dataclasses.field(default_factory=RewardConfig)
+    terrain: TerrainConfig = dataclasses.field(default_factory=TerrainConfig)
+    height_noise: HeightNoiseConfig = dataclasses.field(default_factory=HeightNoiseConfig)
     num_envs: int = 64
     seed: int = 0
     device: str = "cpu"

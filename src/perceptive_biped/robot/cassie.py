@@ -68,8 +68,8 @@ class HeightFieldConfig:
 
     half_extent_m: float = 8.0
     cell_m: float = 0.05
-    min_height_m: float = -2.0
-    max_height_m: float = 2.0
+    min_height_m: float = -3.0
+    max_height_m: float = 3.0
 
     def __post_init__(self) -> None:
         if not self.cell_m > 0:
