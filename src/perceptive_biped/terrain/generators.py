@@ -102,9 +102,11 @@ def stairs(rng: np.random.Generator, field: HeightFieldConfig, difficulty: float
     rise = rng.uniform(0.1, 0.22) * rng.choice([-1.0, 1.0])
     rows, cols = _shape(field)
     spawn = cols // 2
-    # block 0 is the landing the spawn stands on; blocks count outward in both directions
-    shifted = np.arange(cols) - spawn + run // 2
-    block = np.abs(np.floor_divide(shifted, run))
+    # block 0 is the landing the spawn stands on (at least the spawn patch wide); blocks count
+    # outward in both directions
+    patch = int(round(SPAWN_PATCH_HALF_M / field.cell_m))
+    distance = np.abs(np.arange(cols) - spawn)
+    block = np.where(distance <= patch, 0, 1 + (distance - patch - 1) // run)
     level = stair_levels(int(block.max()) + 1)[block]
     return np.repeat((level * rise * difficulty)[None, :], rows, axis=0)
 
