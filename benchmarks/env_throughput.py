@@ -19,6 +19,7 @@ import torch
 
 from perceptive_biped.env import CassieEnv, EnvConfig
 from perceptive_biped.robot import CassieModelConfig
+from perceptive_biped.terrain.curriculum import TerrainConfig
 
 
 def _timed(fn, seconds: float) -> tuple[int, float]:
@@ -42,6 +43,12 @@ def main() -> None:
         default="proprioception,privileged",
         help="comma-separated observation groups computed every step (e.g. add 'heights' for a teacher)",
     )
+    parser.add_argument(
+        "--terrain-difficulty",
+        type=float,
+        default=None,
+        help="regenerate training terrain at every reset at this fixed difficulty (default: flat ground)",
+    )
     args = parser.parse_args()
 
     torch.set_num_threads(1)  # the env's torch ops are tiny; leave the cores to MuJoCo's threads
@@ -51,6 +58,9 @@ def main() -> None:
         seed=args.seed,
         model=CassieModelConfig(sim_hz=args.sim_hz),
         observation_groups=tuple(g.strip() for g in args.groups.split(",") if g.strip()),
+        terrain=TerrainConfig(enabled=False)
+        if args.terrain_difficulty is None
+        else TerrainConfig(curriculum="fixed", fixed_difficulty=args.terrain_difficulty),
     )
     env = CassieEnv(config)
     generator = torch.Generator().manual_seed(args.seed)
@@ -98,6 +108,7 @@ def main() -> None:
                 "substeps": config.model.substeps,
                 "threads": env.physics.num_threads,
                 "observation_groups": list(config.observation_groups),
+                "terrain_difficulty": args.terrain_difficulty,
                 "seconds_each": args.seconds,
                 "env_overhead_ms_per_step": round(1e3 * (env_s - in_physics_s) / env_calls, 3),
                 "diverged_simulations": env.diverged_total,

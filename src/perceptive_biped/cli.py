@@ -4,6 +4,7 @@ Subcommands:
     demo   random-action rollout of the batched env (until a trained policy ships), printing
            what happened and optionally writing an MP4 of env 0.
     info   the observation/action contract: group sizes and the proprioception layout.
+    terrain-preview  one PNG per terrain type and one of the height-noise modes.
 """
 
 from __future__ import annotations
@@ -139,10 +140,34 @@ def run_info(args: InfoArgs) -> dict:
     return info
 
 
+@dataclasses.dataclass
+class TerrainPreviewArgs:
+    """Write one PNG per terrain type (height map + shaded 3-D view with the foot patterns) and the noise modes."""
+
+    out: Path = Path("terrain_preview")
+    """Output directory."""
+    difficulty: float = 1.0
+    """Curriculum difficulty in [0, 1]."""
+    seed: int = 0
+    """Seed of the generators and the noise."""
+
+
+def run_terrain_preview(args: TerrainPreviewArgs) -> list[Path]:
+    """Write the previews and print their paths."""
+    from perceptive_biped.terrain.preview import write_previews
+
+    paths = write_previews(args.out, difficulty=args.difficulty, seed=args.seed)
+    for path in paths:
+        print(path)
+    return paths
+
+
 def main() -> None:
     """Console entry point."""
-    args = tyro.extras.subcommand_cli_from_dict({"demo": DemoArgs, "info": InfoArgs}, prog="perceptive-biped")
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info}
+    args = tyro.extras.subcommand_cli_from_dict(
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs}, prog="perceptive-biped"
+    )
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview}
     handlers[type(args)](args)
 
 

@@ -40,3 +40,25 @@ def test_env_throughput_benchmark_prints_json():
     for key in ("physics_only_steps_per_s", "env_steps_per_s", "ratio", "num_envs", "sim_hz", "threads"):
         assert key in report
     assert report["num_envs"] == 4 and report["threads"] == 1 and report["ratio"] > 0
+
+
+def test_terrain_preview_writes_one_png_per_terrain_and_the_noise_modes(tmp_path):
+    from perceptive_biped.cli import TerrainPreviewArgs, run_terrain_preview
+    from perceptive_biped.terrain.generators import TERRAIN_TYPES
+
+    paths = run_terrain_preview(TerrainPreviewArgs(out=tmp_path, difficulty=0.5))
+    assert sorted(p.name for p in paths) == sorted([f"{n}.png" for n in TERRAIN_TYPES] + ["noise_modes.png"])
+    for path in paths:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_terrain_generation_benchmark_prints_json():
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "terrain_generation.py"), "--repeats", "2", "--num-envs", "2"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    assert set(report["generate_ms_per_field"]) >= {"hills", "stairs", "gaps"}
+    assert report["reset_ms_per_env_with_terrain"] > 0

@@ -43,6 +43,8 @@ def test_stair_descent_has_ten_drops_with_a_35_cm_run():
 def test_bad_benchmark_sizes_are_rejected():
     with pytest.raises(ValueError, match="whole number"):
         trench_terrain(0.07, FIELD)
+    with pytest.raises(ValueError, match="trench width"):
+        trench_terrain(-0.1, FIELD)
     with pytest.raises(ValueError, match="step height"):
         step_terrain(-0.1, FIELD)
     with pytest.raises(ValueError, match="stair rise"):
