@@ -5,6 +5,7 @@ Subcommands:
            what happened and optionally writing an MP4 of env 0.
     info   the observation/action contract: group sizes and the proprioception layout.
     terrain-preview  one PNG per terrain type and one of the height-noise modes.
+    train  teacher|baseline: recurrent PPO training with checkpoints and resume.
 """
 
 from __future__ import annotations
@@ -162,8 +163,59 @@ def run_terrain_preview(args: TerrainPreviewArgs) -> list[Path]:
     return paths
 
 
+@dataclasses.dataclass
+class TrainCommand:
+    """Train a teacher or a blind baseline with recurrent PPO (rsl_rl)."""
+
+    run_dir: Path
+    """Run directory: config, versions, progress.csv, TensorBoard logs, checkpoints/."""
+    config: "TrainConfig"
+    """The training configuration (defaults come from --preset)."""
+    total_steps: int | None = None
+    """Stop after this many env steps (default: the schedule's total)."""
+    resume: bool = False
+    """Continue the run in --run-dir from its latest checkpoint (its saved config wins)."""
+    no_progress: bool = False
+    """Disable the progress bar."""
+
+
+def run_train(argv: list[str]) -> Path | None:
+    """``perceptive-biped train teacher|baseline --run-dir DIR [--preset P] [...overrides]``."""
+    from perceptive_biped.training.config import PRESETS, TrainConfig, preset
+    from perceptive_biped.training.trainer import Trainer
+
+    if not argv or argv[0] not in ("teacher", "baseline"):
+        raise SystemExit("usage: perceptive-biped train teacher|baseline --run-dir DIR [--preset default|paper|flat] [options]")
+    policy, rest = argv[0], list(argv[1:])
+    preset_name = "default"
+    if "--preset" in rest:
+        index = rest.index("--preset")
+        if index + 1 >= len(rest) or rest[index + 1] not in PRESETS:
+            raise SystemExit(f"--preset must be one of {PRESETS}")
+        preset_name = rest[index + 1]
+        del rest[index : index + 2]
+    globals()["TrainConfig"] = TrainConfig  # resolves the forward reference for tyro
+    defaults = preset(preset_name, policy)
+    command = tyro.cli(
+        TrainCommand,
+        args=rest,
+        prog=f"perceptive-biped train {policy}",
+        default=TrainCommand(run_dir=Path("runs") / policy, config=defaults),
+    )
+    trainer = Trainer(command.config, command.run_dir, resume=command.resume, progress=not command.no_progress)
+    final = trainer.train(command.total_steps)
+    if trainer.rank == 0:
+        print(f"trained {trainer.env_steps} env steps in {trainer.wall_s / 60:.1f} min; checkpoint: {final}")
+    return final
+
+
 def main() -> None:
     """Console entry point."""
+    import sys
+
+    if len(sys.argv) > 1 and sys.argv[1] == "train":
+        run_train(sys.argv[2:])
+        return
     args = tyro.extras.subcommand_cli_from_dict(
         {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs}, prog="perceptive-biped"
     )

@@ -1,0 +1,1 @@
+"""Policies: foot height encoder, teacher and blind baseline as rsl_rl models, and export."""

@@ -1,0 +1,138 @@
+"""Teacher and baseline networks as rsl_rl models.
+
+* :class:`FootHeightEncoder` — 318 → 256 → 160 → 96 with LeakyReLU, one set of weights shared by
+  both feet, so the two feet give a 192-d latent (the paper's "200" is a typo).
+* :class:`LocomotionRNNModel` — an rsl_rl ``RNNModel`` whose RNN input is the normalised flat
+  groups (proprioception, and privileged for a critic) concatenated with the foot latent of the
+  ``heights`` group when that group is routed to it. The teacher actor is this model on
+  (proprioception, heights) with a 2 × 256 LSTM and a linear head to 10 action means with a learned
+  log-std; the blind baseline is the same on proprioception alone. The paper's recurrent critic is
+  the same class with one output.
+
+Heights are fed as ``heights + HEIGHT_OFFSET_M`` (≈ 0 on flat ground at standing height): a fixed
+offset, recorded in the export metadata, instead of running statistics.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+from rsl_rl.models import RNNModel
+from rsl_rl.modules import EmpiricalNormalization, HiddenState
+from tensordict import TensorDict
+
+from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
+
+HEIGHT_OFFSET_M = 1.0
+"""Added to height samples before the encoder (they are ≈ −1 m on flat ground)."""
+HEIGHT_GROUPS = ("heights", "noisy_heights")
+
+
+class FootHeightEncoder(nn.Module):
+    """Shared per-foot MLP: (…, 2, 318) heights → (…, 2 × latent) foot latents."""
+
+    def __init__(self, points: int = HEIGHT_POINTS_PER_FOOT, hidden: tuple[int, ...] = (256, 160), latent: int = 96):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = points
+        for size in (*hidden, latent):
+            layers += [nn.Linear(width, size), nn.LeakyReLU()]
+            width = size
+        self.net = nn.Sequential(*layers[:-1])  # linear output layer
+        self.points, self.latent = points, latent
+        for module in self.net:
+            if isinstance(module, nn.Linear):  # the reference's orthogonal init, gain √2
+                nn.init.orthogonal_(module.weight, gain=2**0.5)
+                nn.init.zeros_(module.bias)
+
+    def forward(self, heights: torch.Tensor) -> torch.Tensor:
+        """Encode flattened (…, 2·points) or (…, 2, points) heights [m, already offset]."""
+        feet = heights.reshape(*heights.shape[:-1], 2, self.points) if heights.shape[-1] != self.points else heights
+        return self.net(feet).flatten(-2)
+
+
+class LocomotionRNNModel(RNNModel):
+    """rsl_rl RNN model with a foot height encoder in front of the recurrent core.
+
+    Args (beyond rsl_rl's ``RNNModel``):
+        head_hidden_dims: hidden layers between the RNN and the output; ``()`` is the paper's
+            linear head.
+        encoder_hidden_dims, foot_latent_dim: the foot encoder's shape.
+    """
+
+    def __init__(
+        self,
+        obs: TensorDict,
+        obs_groups: dict[str, list[str]],
+        obs_set: str,
+        output_dim: int,
+        head_hidden_dims: tuple[int, ...] | list[int] = (),
+        activation: str = "elu",
+        obs_normalization: bool = True,
+        distribution_cfg: dict | None = None,
+        rnn_type: str = "lstm",
+        rnn_hidden_dim: int = 256,
+        rnn_num_layers: int = 2,
+        encoder_hidden_dims: tuple[int, ...] | list[int] = (256, 160),
+        foot_latent_dim: int = 96,
+    ) -> None:
+        groups = list(obs_groups[obs_set])
+        self.height_group = next((g for g in groups if g in HEIGHT_GROUPS), None)
+        self.flat_groups = [g for g in groups if g not in HEIGHT_GROUPS]
+        if sum(g in HEIGHT_GROUPS for g in groups) > 1:
+            raise ValueError(f"a model takes one height group, got {groups}")
+        if not self.flat_groups:
+            raise ValueError(f"a model needs at least one flat observation group besides heights, got {groups}")
+        self.flat_dim = sum(obs[g].shape[-1] for g in self.flat_groups)
+        self.foot_latent_dim = foot_latent_dim if self.height_group else 0
+        super().__init__(
+            obs,
+            obs_groups,
+            obs_set,
+            output_dim,
+            hidden_dims=tuple(head_hidden_dims) or (rnn_hidden_dim,),
+            activation=activation,
+            obs_normalization=obs_normalization,
+            distribution_cfg=distribution_cfg,
+            rnn_type=rnn_type,
+            rnn_hidden_dim=rnn_hidden_dim,
+            rnn_num_layers=rnn_num_layers,
+        )
+        self.obs_normalizer = EmpiricalNormalization(self.flat_dim) if obs_normalization else nn.Identity()
+        self.foot_encoder = (
+            FootHeightEncoder(HEIGHT_POINTS_PER_FOOT, tuple(encoder_hidden_dims), foot_latent_dim) if self.height_group else None
+        )
+        if not head_hidden_dims:
+            # the paper's head: one linear layer from the LSTM output (rsl_rl's MLP needs a hidden layer)
+            out = self.mlp[-1].out_features
+            self.mlp = nn.Sequential(nn.Linear(rnn_hidden_dim, out))
+            nn.init.orthogonal_(self.mlp[0].weight, gain=0.01 if distribution_cfg else 1.0)
+            nn.init.zeros_(self.mlp[0].bias)
+            if self.distribution is not None:
+                self.distribution.init_mlp_weights(nn.Sequential(self.mlp[0], nn.Identity()))
+
+    def _get_obs_dim(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str) -> tuple[list[str], int]:
+        groups = list(obs_groups[obs_set])
+        for group in groups:
+            if obs[group].dim() != 2:
+                raise ValueError(f"observation group {group!r} must be 2-D (N, D), got {tuple(obs[group].shape)}")
+        return groups, self.flat_dim + 2 * self.foot_latent_dim
+
+    def encode(self, obs: TensorDict) -> torch.Tensor:
+        """RNN input: normalised flat groups ⊕ foot latents (…, flat_dim + 2·latent)."""
+        flat = self.obs_normalizer(torch.cat([obs[g] for g in self.flat_groups], dim=-1))
+        if self.foot_encoder is None:
+            return flat
+        return torch.cat([flat, self.foot_encoder(obs[self.height_group] + HEIGHT_OFFSET_M)], dim=-1)
+
+    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None) -> torch.Tensor:
+        """Encoder and normaliser, then the RNN (rollout mode without masks, batch mode with)."""
+        return self.rnn(self.encode(obs), masks, hidden_state).squeeze(0)
+
+    def update_normalization(self, obs: TensorDict) -> None:
+        """Update running statistics of the flat groups."""
+        if self.obs_normalization:
+            self.obs_normalizer.update(torch.cat([obs[g] for g in self.flat_groups], dim=-1))  # type: ignore
+
+    def as_onnx(self, verbose: bool = False) -> nn.Module:  # pragma: no cover - replaced by policies.export
+        raise NotImplementedError("use perceptive_biped.policies.export for ONNX export")

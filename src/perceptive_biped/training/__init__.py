@@ -1,0 +1,1 @@
+"""Training: PPO configs and presets, the trainer, checkpoints."""

@@ -1,0 +1,191 @@
+"""Checkpoint directories (DESIGN.md §1): safetensors + JSON, atomic, never pickled.
+
+Layout of one checkpoint ``DIR``:
+
+    DIR/policy.safetensors        actor weights, float32 (all a deployed policy needs)
+    DIR/config.json               the training config, observation contract and counters
+    DIR/training_state/           optional: critic.safetensors, optimizer.safetensors,
+                                  rng.safetensors, state.json (optimizer groups, counters,
+                                  curriculum, NumPy RNG state)
+    DIR/policy.onnx, metadata.json  optional export (see ``perceptive_biped.policies.export``)
+
+A checkpoint is written into a temporary sibling directory and renamed into place, and a run
+directory's ``checkpoints/latest`` file is replaced atomically only afterwards, so a run killed at
+any moment leaves the previous checkpoint intact and loadable.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+FORMAT_VERSION = 1
+POLICY_FILE = "policy.safetensors"
+CONFIG_FILE = "config.json"
+STATE_DIR = "training_state"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, corrupted or does not match what loads it."""
+
+
+def write_json_atomic(path: Path, payload: Any) -> None:
+    """Write JSON to ``path`` through a temporary file and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        json.dump(payload, handle, indent=2)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def _tensors(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v.detach().to("cpu").contiguous() for k, v in state.items()}
+
+
+def optimizer_to_tensors(state_dict: dict) -> tuple[dict[str, torch.Tensor], dict]:
+    """Split a torch optimizer state dict into safetensors-able tensors and JSON-able groups."""
+    tensors, scalars = {}, {}
+    for index, entry in state_dict["state"].items():
+        for key, value in entry.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"{index}.{key}"] = value
+            else:
+                scalars[f"{index}.{key}"] = value
+    return tensors, {"param_groups": state_dict["param_groups"], "scalars": scalars}
+
+
+def optimizer_from_tensors(tensors: dict[str, torch.Tensor], meta: dict) -> dict:
+    """Inverse of :func:`optimizer_to_tensors`."""
+    state: dict[int, dict] = {}
+    for name, value in list(tensors.items()) + list(meta.get("scalars", {}).items()):
+        index, key = name.split(".", 1)
+        state.setdefault(int(index), {})[key] = value
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+def save_checkpoint(
+    directory: Path,
+    policy_state: dict[str, torch.Tensor],
+    config: dict,
+    training_state: dict | None = None,
+) -> Path:
+    """Write a checkpoint directory atomically; returns its path.
+
+    ``training_state`` may hold ``critic`` and ``optimizer`` state dicts, ``rng_tensors`` (name →
+    tensor) and ``json`` (anything JSON-able).
+    """
+    directory = Path(directory)
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=directory.parent, prefix=f".{directory.name}.", suffix=".tmp"))
+    try:
+        save_file({k: v.float() if v.is_floating_point() else v for k, v in _tensors(policy_state).items()}, tmp / POLICY_FILE)
+        with open(tmp / CONFIG_FILE, "w") as handle:
+            json.dump({"format": FORMAT_VERSION, **config}, handle, indent=2)
+        if training_state is not None:
+            state_dir = tmp / STATE_DIR
+            state_dir.mkdir()
+            save_file(_tensors(training_state["critic"]), state_dir / "critic.safetensors")
+            opt_tensors, opt_meta = optimizer_to_tensors(training_state["optimizer"])
+            save_file(_tensors(opt_tensors), state_dir / "optimizer.safetensors")
+            save_file(_tensors(training_state.get("rng_tensors", {})) or {"_": torch.zeros(1)}, state_dir / "rng.safetensors")
+            with open(state_dir / "state.json", "w") as handle:
+                json.dump({"optimizer": opt_meta, **training_state.get("json", {})}, handle, indent=2)
+        if directory.exists():
+            shutil.rmtree(directory)
+        os.replace(tmp, directory)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return directory
+
+
+def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint file missing: {path}")
+    try:
+        return load_file(path)
+    except (SafetensorError, OSError, ValueError) as err:
+        raise CheckpointError(f"corrupted checkpoint file {path}: {err}") from err
+
+
+def load_checkpoint(directory: Path, *, training_state: bool = False) -> dict:
+    """Read a checkpoint directory: ``policy`` tensors, ``config`` and optionally the training state.
+
+    Raises :class:`CheckpointError` naming the file for a missing, corrupted or unknown-format
+    checkpoint.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise CheckpointError(f"no checkpoint directory at {directory}")
+    config_path = directory / CONFIG_FILE
+    try:
+        config = json.loads(config_path.read_text())
+    except FileNotFoundError as err:
+        raise CheckpointError(f"checkpoint file missing: {config_path}") from err
+    except json.JSONDecodeError as err:
+        raise CheckpointError(f"corrupted checkpoint file {config_path}: {err}") from err
+    if config.get("format") != FORMAT_VERSION:
+        raise CheckpointError(f"{config_path}: unsupported checkpoint format {config.get('format')!r} (expected {FORMAT_VERSION})")
+    out = {"policy": _load_tensors(directory / POLICY_FILE), "config": config, "path": directory}
+    if training_state:
+        state_dir = directory / STATE_DIR
+        if not state_dir.is_dir():
+            raise CheckpointError(f"{directory} has no training state (it is an export or release checkpoint)")
+        try:
+            meta = json.loads((state_dir / "state.json").read_text())
+        except (FileNotFoundError, json.JSONDecodeError) as err:
+            raise CheckpointError(f"corrupted checkpoint file {state_dir / 'state.json'}: {err}") from err
+        out["critic"] = _load_tensors(state_dir / "critic.safetensors")
+        out["optimizer"] = optimizer_from_tensors(_load_tensors(state_dir / "optimizer.safetensors"), meta.pop("optimizer"))
+        out["rng_tensors"] = _load_tensors(state_dir / "rng.safetensors")
+        out["json"] = meta
+    return out
+
+
+def load_module_state(module: torch.nn.Module, tensors: dict[str, torch.Tensor], where: str) -> None:
+    """Load tensors into a module, with a clear error on missing, unexpected or mis-shaped entries."""
+    expected = module.state_dict()
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    shapes = [k for k in expected if k in tensors and tuple(expected[k].shape) != tuple(tensors[k].shape)]
+    if missing or unexpected or shapes:
+        details = []
+        if missing:
+            details.append(f"missing {missing[:5]}")
+        if unexpected:
+            details.append(f"unexpected {unexpected[:5]}")
+        if shapes:
+            details.append(
+                "shape mismatch " + ", ".join(f"{k}: {tuple(tensors[k].shape)} vs {tuple(expected[k].shape)}" for k in shapes[:5])
+            )
+        raise CheckpointError(f"{where} does not match this model: " + "; ".join(details))
+    module.load_state_dict({k: v.to(expected[k].dtype) for k, v in tensors.items()})
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint ``run_dir/checkpoints/latest`` points to, or None."""
+    pointer = Path(run_dir) / "checkpoints" / "latest"
+    if not pointer.is_file():
+        return None
+    target = Path(run_dir) / "checkpoints" / pointer.read_text().strip()
+    return target if target.is_dir() else None
+
+
+def mark_latest(run_dir: Path, checkpoint: Path) -> None:
+    """Point ``run_dir/checkpoints/latest`` at ``checkpoint`` (atomic)."""
+    pointer = Path(run_dir) / "checkpoints" / "latest"
+    fd, tmp = tempfile.mkstemp(dir=pointer.parent, prefix=".latest.", suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        handle.write(Path(checkpoint).name)
+    os.replace(tmp, pointer)

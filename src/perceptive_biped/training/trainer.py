@@ -1,0 +1,346 @@
+"""Recurrent PPO training of the teacher and the blind baseline on rsl_rl's PPO.
+
+The loop is rsl_rl's ``OnPolicyRunner`` loop (rollout with ``PPO.act``/``process_env_step``,
+``compute_returns``, ``update``) with what a long run on a small machine needs around it:
+schedules in env steps (gait-reward switch, terrain curriculum), a live progress bar, TensorBoard
+and CSV logs with per-term rewards, atomic safetensors checkpoints every few minutes, exact resume,
+and data-parallel training under ``torchrun`` (gloo on CPU, nccl on GPU).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib.metadata
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from perceptive_biped.env.cassie_env import GROUP_DIMS
+from perceptive_biped.env.rsl_rl_env import RslRlCassieEnv
+from perceptive_biped.policies.models import LocomotionRNNModel
+from perceptive_biped.training import checkpoint as ckpt
+from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
+
+ACTOR_CLASS = "perceptive_biped.policies.models:LocomotionRNNModel"
+
+
+def distributed_context() -> tuple[int, int, int]:
+    """(rank, local rank, world size) from torchrun's environment; (0, 0, 1) otherwise."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+
+
+def actor_spec(config: TrainConfig) -> dict:
+    """rsl_rl class config of the actor (also stored in checkpoints to rebuild it)."""
+    return {
+        "class_name": ACTOR_CLASS,
+        "obs_normalization": config.obs_normalization,
+        "rnn_type": "lstm",
+        "rnn_hidden_dim": 256,
+        "rnn_num_layers": 2,
+        "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": config.ppo.init_std, "std_type": "log"},
+    }
+
+
+def critic_spec(config: TrainConfig) -> dict:
+    """rsl_rl class config of the critic."""
+    if config.critic == "recurrent":
+        return {"class_name": ACTOR_CLASS, "obs_normalization": config.obs_normalization, "rnn_num_layers": 2}
+    return {
+        "class_name": "MLPModel",
+        "hidden_dims": list(config.critic_hidden_dims),
+        "activation": "elu",
+        "obs_normalization": config.obs_normalization,
+    }
+
+
+def build_actor(spec: dict, obs_groups: dict[str, list[str]], group_dims: dict[str, int]) -> LocomotionRNNModel:
+    """Rebuild an actor from its stored spec, for inference without an env."""
+    dummy = TensorDict({g: torch.zeros(1, group_dims[g]) for g in obs_groups["actor"]}, batch_size=[1])
+    kwargs = {k: v for k, v in spec.items() if k != "class_name"}
+    return LocomotionRNNModel(dummy, obs_groups, "actor", 10, **kwargs)
+
+
+def load_policy(directory: Path) -> tuple[LocomotionRNNModel, dict]:
+    """Load a checkpoint's actor (eval mode) and its config; clear errors on any mismatch."""
+    data = ckpt.load_checkpoint(directory)
+    config = data["config"]
+    try:
+        actor = build_actor(config["actor"], config["obs_groups"], config["group_dims"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise ckpt.CheckpointError(f"{directory}/config.json does not describe a policy: {err}") from err
+    ckpt.load_module_state(actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
+    actor.eval()
+    return actor, config
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages a run depends on."""
+    versions = {"python": platform.python_version()}
+    for name in ("perceptive-biped", "mujoco", "torch", "rsl-rl-lib", "numpy", "tensordict", "gymnasium"):
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+class Trainer:
+    """One training run in ``run_dir`` (rank 0 writes logs and checkpoints)."""
+
+    def __init__(self, config: TrainConfig, run_dir: Path, *, resume: bool = False, progress: bool = True):
+        self.rank, self.local_rank, self.world = distributed_context()
+        self.run_dir = Path(run_dir)
+        self.progress = progress and self.rank == 0
+        resume_from = ckpt.latest_checkpoint(self.run_dir) if resume else None
+        if resume and resume_from is None:
+            raise FileNotFoundError(f"--resume given but {self.run_dir}/checkpoints/latest names no checkpoint")
+        if resume_from is not None:
+            saved = json.loads((resume_from / ckpt.CONFIG_FILE).read_text())["train_config"]
+            config = from_dict(TrainConfig, saved)
+        self.config = config
+        if self.world > 1 and not torch.distributed.is_initialized():
+            backend = "nccl" if torch.device(config.device).type == "cuda" else "gloo"
+            torch.distributed.init_process_group(backend=backend)
+        device = config.device if self.world == 1 or torch.device(config.device).type == "cpu" else f"cuda:{self.local_rank}"
+        self.device = device
+
+        schedule = config.schedule
+        terrain = dataclasses.replace(
+            config.env.terrain,
+            ramp_start_steps=float(schedule.steps("terrain_ramp_start_steps")),
+            ramp_end_steps=float(schedule.steps("terrain_ramp_end_steps")),
+        )
+        groups = tuple(dict.fromkeys(config.actor_groups + config.critic_groups))
+        env_config = dataclasses.replace(
+            config.env, terrain=terrain, observation_groups=groups, seed=config.env.seed + 1000 * self.rank, device=device
+        )
+        torch.manual_seed(config.seed + self.rank)
+        self.env = RslRlCassieEnv(env_config)
+        self.obs_groups = {"actor": config.actor_groups, "critic": config.critic_groups}
+        ppo = config.ppo
+        self.rsl_cfg = {
+            "num_steps_per_env": ppo.num_steps_per_env,
+            "obs_groups": dict(self.obs_groups),
+            "multi_gpu": {"global_rank": self.rank, "local_rank": self.local_rank, "world_size": self.world} if self.world > 1 else None,
+            "actor": actor_spec(config),
+            "critic": critic_spec(config),
+            "algorithm": {
+                "class_name": "PPO",
+                "num_learning_epochs": ppo.num_learning_epochs,
+                "num_mini_batches": ppo.num_mini_batches,
+                "clip_param": ppo.clip_param,
+                "gamma": ppo.gamma,
+                "lam": ppo.lam,
+                "value_loss_coef": ppo.value_loss_coef,
+                "entropy_coef": ppo.entropy_coef,
+                "learning_rate": ppo.learning_rate,
+                "max_grad_norm": ppo.max_grad_norm,
+                "use_clipped_value_loss": ppo.use_clipped_value_loss,
+                "schedule": ppo.schedule,
+                "desired_kl": ppo.desired_kl,
+            },
+        }
+        from rsl_rl.algorithms import PPO
+
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints the models
+            self.alg = PPO.construct_algorithm(self.env.get_observations(), self.env, self.rsl_cfg, device)
+        self.iteration = 0
+        self.env_steps = 0
+        self.wall_s = 0.0
+        self.steps_per_iteration = ppo.num_steps_per_env * self.env.num_envs * self.world
+        if resume_from is not None:
+            self._restore(resume_from)
+        elif self.world > 1:
+            self.alg.broadcast_parameters()
+        self._writer = None
+        self._csv_path = self.run_dir / "progress.csv"
+
+    # -- schedules ----------------------------------------------------------------------------
+    def apply_schedules(self) -> None:
+        """Set the gait-reward factor and the terrain curriculum from the env-step count."""
+        switched = self.env_steps >= self.config.schedule.steps("gait_switch_steps")
+        self.env.env.set_gait_clock_factor(0.0 if switched else 1.0)
+        self.env.env.set_env_steps(self.env_steps)
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def policy_config(self) -> dict:
+        """The JSON half of a checkpoint: how to rebuild the policy and where training stands."""
+        return {
+            "kind": self.config.policy,
+            "actor": actor_spec(self.config),
+            "obs_groups": self.obs_groups,
+            "group_dims": {g: GROUP_DIMS[g] for g in set(self.obs_groups["actor"]) | set(self.obs_groups["critic"])},
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "train_config": to_dict(self.config),
+        }
+
+    def save(self, name: str | None = None) -> Path:
+        """Write a checkpoint (rank 0 only) and point ``latest`` at it."""
+        directory = self.run_dir / "checkpoints" / (name or f"iter_{self.iteration:06d}")
+        if self.rank != 0:
+            return directory
+        env = self.env.env
+        rng_tensors = {"torch": torch.get_rng_state()}
+        if env.height_noise is not None:
+            rng_tensors["noise"] = env.height_noise.generator.get_state()
+        training_state = {
+            "critic": self.alg.critic.state_dict(),
+            "optimizer": self.alg.optimizer.state_dict(),
+            "rng_tensors": rng_tensors,
+            "json": {
+                "iteration": self.iteration,
+                "env_steps": self.env_steps,
+                "wall_s": self.wall_s,
+                "learning_rate": self.alg.learning_rate,
+                "curriculum": env.curriculum.state_dict(),
+                "numpy_rng": env.rng.bit_generator.state,
+                "diverged_total": env.diverged_total,
+            },
+        }
+        ckpt.save_checkpoint(directory, self.alg.actor.state_dict(), self.policy_config(), training_state)
+        ckpt.mark_latest(self.run_dir, directory)
+        return directory
+
+    def _restore(self, directory: Path) -> None:
+        data = ckpt.load_checkpoint(directory, training_state=True)
+        ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
+        ckpt.load_module_state(self.alg.critic, data["critic"], f"{directory}/{ckpt.STATE_DIR}/critic.safetensors")
+        try:
+            self.alg.optimizer.load_state_dict(data["optimizer"])
+        except (ValueError, KeyError) as err:
+            raise ckpt.CheckpointError(f"{directory}: optimizer state does not match this model: {err}") from err
+        state = data["json"]
+        self.iteration, self.env_steps, self.wall_s = state["iteration"], state["env_steps"], state["wall_s"]
+        self.alg.learning_rate = state["learning_rate"]
+        for group in self.alg.optimizer.param_groups:
+            group["lr"] = self.alg.learning_rate
+        env = self.env.env
+        env.curriculum.load_state_dict(state["curriculum"])
+        env.rng.bit_generator.state = state["numpy_rng"]
+        env.diverged_total = state["diverged_total"]
+        torch.set_rng_state(data["rng_tensors"]["torch"])
+        if env.height_noise is not None and "noise" in data["rng_tensors"]:
+            env.height_noise.generator.set_state(data["rng_tensors"]["noise"])
+        # episodes restart from fresh resets with the restored curriculum and schedules
+        self.apply_schedules()
+        env.reset()
+        self.alg.actor.reset()
+        self.alg.critic.reset()
+
+    # -- logging ------------------------------------------------------------------------------
+    def _start_logs(self) -> None:
+        if self.rank != 0:
+            return
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        ckpt.write_json_atomic(self.run_dir / "config.json", to_dict(self.config))
+        ckpt.write_json_atomic(self.run_dir / "versions.json", package_versions())
+        from torch.utils.tensorboard import SummaryWriter
+
+        self._writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.iteration)
+
+    def _log(self, row: dict[str, float], episode_logs: dict[str, list[float]]) -> None:
+        if self.rank != 0:
+            return
+        for key, value in row.items():
+            if key not in ("iteration", "env_steps"):
+                self._writer.add_scalar(f"Train/{key}", value, self.env_steps)
+        for key, values in episode_logs.items():
+            self._writer.add_scalar(key, float(np.mean(values)), self.env_steps)
+        episode_columns = ["Episode/return", "Episode/length_steps", "Episode/fall_fraction"] + [
+            f"Episode_Reward/{term}" for term in self.config.env.rewards.TERMS
+        ]
+        for key in episode_columns:
+            row[key] = float(np.mean(episode_logs[key])) if key in episode_logs else float("nan")
+        new = not self._csv_path.exists()
+        with open(self._csv_path, "a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(row), extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+
+    # -- the loop -----------------------------------------------------------------------------
+    def train(self, total_steps: int | None = None) -> Path | None:
+        """Train until ``total_steps`` env steps (default: the schedule's total); returns the last checkpoint."""
+        total = int(total_steps) if total_steps is not None else self.config.schedule.steps("total_steps")
+        self._start_logs()
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=min(self.env_steps, total), unit="step", unit_scale=True, disable=not self.progress, dynamic_ncols=True)
+        obs = self.env.get_observations().to(self.device)
+        self.alg.train_mode()
+        last_save = time.monotonic()
+        last_checkpoint = None
+        episode_logs: dict[str, list[float]] = {}
+        returns_window: list[float] = []
+        lengths_window: list[float] = []
+        try:
+            while self.env_steps < total:
+                self.apply_schedules()
+                start = time.perf_counter()
+                with torch.inference_mode():
+                    for _ in range(self.config.ppo.num_steps_per_env):
+                        actions = self.alg.act(obs)
+                        obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
+                        obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
+                        self.alg.process_env_step(obs, rewards, dones, extras)
+                        for key, value in extras["log"].items():
+                            episode_logs.setdefault(key, []).append(float(value))
+                        if "Episode/return" in extras["log"]:
+                            returns_window.append(extras["log"]["Episode/return"])
+                            lengths_window.append(extras["log"]["Episode/length_steps"])
+                    collect_s = time.perf_counter() - start
+                    self.alg.compute_returns(obs)
+                losses = self.alg.update()
+                iteration_s = time.perf_counter() - start
+                self.iteration += 1
+                self.env_steps += self.steps_per_iteration
+                self.wall_s += iteration_s
+                returns_window, lengths_window = returns_window[-100:], lengths_window[-100:]
+                difficulty = float(self.env.env.curriculum.difficulty.mean())
+                if self.iteration % self.config.log_every == 0:
+                    row = {
+                        "iteration": self.iteration,
+                        "env_steps": self.env_steps,
+                        "wall_s": round(self.wall_s, 3),
+                        "steps_per_s": self.steps_per_iteration / iteration_s,
+                        "collect_s": collect_s,
+                        "learn_s": iteration_s - collect_s,
+                        "mean_return": float(np.mean(returns_window)) if returns_window else float("nan"),
+                        "mean_episode_length": float(np.mean(lengths_window)) if lengths_window else float("nan"),
+                        "terrain_difficulty": difficulty,
+                        "gait_clock_factor": self.env.env.gait_clock_factor,
+                        "learning_rate": self.alg.learning_rate,
+                        "action_std": float(self.alg.get_policy().output_std.detach().mean()),
+                        **{f"loss_{k}": v for k, v in losses.items()},
+                    }
+                    self._log(row, episode_logs)
+                    episode_logs = {}
+                    bar.set_postfix(
+                        sps=f"{row['steps_per_s']:.0f}",
+                        ret=f"{row['mean_return']:.2f}",
+                        len=f"{row['mean_episode_length']:.0f}",
+                        diff=f"{difficulty:.2f}",
+                        refresh=False,
+                    )
+                bar.update(min(self.steps_per_iteration, total - bar.n))
+                if time.monotonic() - last_save >= 60 * self.config.checkpoint_minutes:
+                    last_checkpoint = self.save()
+                    last_save = time.monotonic()
+            last_checkpoint = self.save()
+        finally:
+            bar.close()
+            if self._writer is not None:
+                self._writer.close()
+        return last_checkpoint
