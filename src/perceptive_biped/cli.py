@@ -6,6 +6,7 @@ Subcommands:
     info   the observation/action contract: group sizes and the proprioception layout.
     terrain-preview  one PNG per terrain type and one of the height-noise modes.
     train  teacher|baseline: recurrent PPO training with checkpoints and resume.
+    export a checkpoint to ONNX + metadata.json.
 """
 
 from __future__ import annotations
@@ -209,6 +210,26 @@ def run_train(argv: list[str]) -> Path | None:
     return final
 
 
+@dataclasses.dataclass
+class ExportArgs:
+    """Export a policy checkpoint to ONNX (with LSTM state inputs/outputs) plus metadata.json."""
+
+    checkpoint: Path
+    """Checkpoint directory (policy.safetensors + config.json)."""
+    out: Path = Path("policy.onnx")
+    """ONNX file to write; metadata.json is written beside it."""
+
+
+def run_export(args: ExportArgs) -> tuple[Path, Path]:
+    """Export and print the written paths."""
+    from perceptive_biped.policies.export import export_checkpoint
+
+    onnx_path, metadata_path = export_checkpoint(args.checkpoint, args.out)
+    print(onnx_path)
+    print(metadata_path)
+    return onnx_path, metadata_path
+
+
 def main() -> None:
     """Console entry point."""
     import sys
@@ -217,9 +238,10 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs}, prog="perceptive-biped"
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs},
+        prog="perceptive-biped",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview}
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export}
     handlers[type(args)](args)
 
 

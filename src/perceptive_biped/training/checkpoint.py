@@ -46,6 +46,7 @@ def write_json_atomic(path: Path, payload: Any) -> None:
         json.dump(payload, handle, indent=2)
         handle.flush()
         os.fsync(handle.fileno())
+    os.chmod(tmp, 0o644)  # mkstemp creates owner-only files
     os.replace(tmp, path)
 
 
@@ -188,4 +189,5 @@ def mark_latest(run_dir: Path, checkpoint: Path) -> None:
     fd, tmp = tempfile.mkstemp(dir=pointer.parent, prefix=".latest.", suffix=".tmp")
     with os.fdopen(fd, "w") as handle:
         handle.write(Path(checkpoint).name)
+    os.chmod(tmp, 0o644)
     os.replace(tmp, pointer)

@@ -270,6 +270,21 @@ class Trainer:
                 writer.writeheader()
             writer.writerow(row)
 
+    def report_synchronisation(self) -> bool:
+        """All-gather a checksum of every process's actor and critic; rank 0 writes distributed.json."""
+        values = [t.detach().double().flatten() for m in (self.alg.actor, self.alg.critic) for t in m.state_dict().values()]
+        flat = torch.cat(values)
+        checksum = torch.stack([flat.sum(), flat.square().sum()]).to(self.device)
+        gathered = [torch.zeros_like(checksum) for _ in range(self.world)]
+        torch.distributed.all_gather(gathered, checksum)
+        synchronised = all(torch.equal(gathered[0], g) for g in gathered)
+        if self.rank == 0:
+            ckpt.write_json_atomic(
+                self.run_dir / "distributed.json",
+                {"world_size": self.world, "synchronised": synchronised, "checksums": [g.tolist() for g in gathered]},
+            )
+        return synchronised
+
     # -- the loop -----------------------------------------------------------------------------
     def train(self, total_steps: int | None = None) -> Path | None:
         """Train until ``total_steps`` env steps (default: the schedule's total); returns the last checkpoint."""
@@ -339,6 +354,8 @@ class Trainer:
                     last_checkpoint = self.save()
                     last_save = time.monotonic()
             last_checkpoint = self.save()
+            if self.world > 1:
+                self.report_synchronisation()
         finally:
             bar.close()
             if self._writer is not None:

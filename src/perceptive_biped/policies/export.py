@@ -1,0 +1,149 @@
+"""Export a policy checkpoint to ONNX plus ``metadata.json`` — the deployment contract.
+
+The ONNX graph takes the raw observation groups and the LSTM state and returns the action and the
+next state; normalisation and the height offset are inside the graph:
+
+    inputs:  proprioception (1, 44), [heights (1, 636)], h_in (2, 1, 256), c_in (2, 1, 256)
+    outputs: actions (1, 10), h_out (2, 1, 256), c_out (2, 1, 256)
+
+Start an episode with zero states. ``metadata.json`` says how to build the inputs and use the
+output: observation layouts and units, action → PD target mapping (scale, neutral, clip range),
+PD gains, torque limits, rates and joint names.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from perceptive_biped.env.cassie_env import PRIVILEGED_LAYOUT, PROPRIOCEPTION_LAYOUT
+from perceptive_biped.policies.models import HEIGHT_OFFSET_M, LocomotionRNNModel
+from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, MOTOR_NAMES, NEUTRAL_TARGETS_RAD, CassieModel, CassieModelConfig
+from perceptive_biped.sensing.pattern import RING_POINTS, RING_RADII_M
+from perceptive_biped.training.checkpoint import write_json_atomic
+from perceptive_biped.training.config import TrainConfig, from_dict
+
+
+class StepPolicy(nn.Module):
+    """One deterministic policy step with explicit LSTM state (what ONNX exports)."""
+
+    def __init__(self, actor: LocomotionRNNModel):
+        super().__init__()
+        self.groups = list(actor.flat_groups) + ([actor.height_group] if actor.height_group else [])
+        self.normalizer = copy.deepcopy(actor.obs_normalizer)
+        self.foot_encoder = copy.deepcopy(actor.foot_encoder)
+        self.lstm = copy.deepcopy(actor.rnn.rnn)
+        self.head = copy.deepcopy(actor.mlp)
+        self.has_heights = actor.height_group is not None
+
+    def forward(self, *args: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(flat groups…, [heights], h, c)`` → ``(actions, h, c)``."""
+        *observations, h, c = args
+        flat_count = len(observations) - int(self.has_heights)
+        x = self.normalizer(torch.cat(observations[:flat_count], dim=-1))
+        if self.has_heights:
+            x = torch.cat([x, self.foot_encoder(observations[-1] + HEIGHT_OFFSET_M)], dim=-1)
+        out, (h, c) = self.lstm(x.unsqueeze(0), (h, c))
+        return self.head(out.squeeze(0)), h, c
+
+
+def zero_state(actor: LocomotionRNNModel) -> tuple[torch.Tensor, torch.Tensor]:
+    """Zero LSTM (h, c) for one env."""
+    shape = (actor.rnn.rnn.num_layers, 1, actor.rnn.rnn.hidden_size)
+    return torch.zeros(shape), torch.zeros(shape)
+
+
+def export_onnx(actor: LocomotionRNNModel, config: dict, out_path: Path) -> tuple[Path, Path]:
+    """Write ``out_path`` (ONNX) and ``metadata.json`` beside it; returns both paths."""
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    step = StepPolicy(actor).eval()
+    dims = config["group_dims"]
+    inputs = [torch.zeros(1, dims[g]) for g in step.groups] + list(zero_state(actor))
+    input_names = [*step.groups, "h_in", "c_in"]
+    tmp = out_path.with_name(f".{out_path.name}.tmp")
+    torch.onnx.export(
+        step,
+        tuple(inputs),
+        str(tmp),
+        input_names=input_names,
+        output_names=["actions", "h_out", "c_out"],
+        opset_version=18,
+        dynamo=False,
+    )
+    tmp.replace(out_path)
+    metadata_path = out_path.with_name("metadata.json")
+    write_json_atomic(metadata_path, deployment_metadata(actor, config, input_names))
+    return out_path, metadata_path
+
+
+def deployment_metadata(actor: LocomotionRNNModel, config: dict, input_names: list[str]) -> dict:
+    """The deployment contract of a policy (JSON-able)."""
+    train = from_dict(TrainConfig, config["train_config"])
+    model_config = CassieModelConfig(sim_hz=2000.0, policy_hz=train.env.model.policy_hz)
+    cassie = CassieModel(model_config)
+    layouts = {
+        "proprioception": [{"name": n, "size": s, "meaning": m} for n, s, m in PROPRIOCEPTION_LAYOUT],
+        "privileged": [{"name": n, "size": s, "meaning": m} for n, s, m in PRIVILEGED_LAYOUT],
+        "heights": {
+            "meaning": "terrain height minus pelvis height [m], left foot's 318 points then the right's",
+            "ring_radii_m": list(RING_RADII_M),
+            "ring_points": list(RING_POINTS),
+            "angle": "point p of a ring with n points at 2πp/n − 90° from the pelvis heading, centred on the foot body origin",
+            "offset_added_in_graph_m": HEIGHT_OFFSET_M,
+        },
+    }
+    normalizer = actor.obs_normalizer
+    normalization = None
+    if hasattr(normalizer, "_mean"):
+        normalization = {
+            "groups": list(actor.flat_groups),
+            "mean": normalizer.mean.tolist(),
+            "std": normalizer.std.tolist(),
+            "eps": normalizer.eps,
+            "formula": "(x - mean) / (std + eps), applied inside the graph",
+        }
+    return {
+        "format": 1,
+        "policy": config["kind"],
+        "inputs": input_names,
+        "outputs": ["actions", "h_out", "c_out"],
+        "lstm_state_shape": [actor.rnn.rnn.num_layers, 1, actor.rnn.rnn.hidden_size],
+        "observation_layout": {g: layouts[g] for g in actor.flat_groups + ([actor.height_group] if actor.height_group else []) if g in layouts},
+        "normalization": normalization,
+        "action": {
+            "pd_target_rad": "action * scale + neutral, clipped to target_range",
+            "scale": ACTION_SCALE_RAD.tolist(),
+            "neutral_rad": NEUTRAL_TARGETS_RAD.tolist(),
+            "target_range_rad": cassie.indices.actuator_joint_range_rad.tolist(),
+        },
+        "motors": list(MOTOR_NAMES),
+        "pd_gains": {
+            "kp_nm_per_rad": cassie.model.actuator_gainprm[:, 0].tolist(),
+            "kd_nm_s_per_rad": (-cassie.model.actuator_biasprm[:, 2]).tolist(),
+        },
+        "torque_limits_nm": cassie.indices.torque_limit_nm.tolist(),
+        "rates_hz": {"policy": train.env.model.policy_hz, "pd": 2000.0, "trained_physics": train.env.model.sim_hz},
+        "gait_period_steps": train.env.gait_period_steps,
+        "trained": {"iteration": config["iteration"], "env_steps": config["env_steps"]},
+    }
+
+
+def run_onnx(path: Path, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+    """Evaluate an exported policy with onnxruntime (for checks and deployment tests)."""
+    import onnxruntime
+
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    return session.run(None, {k: np.asarray(v, dtype=np.float32) for k, v in feeds.items()})
+
+
+def export_checkpoint(checkpoint: Path, out_path: Path) -> tuple[Path, Path]:
+    """Load a checkpoint directory and export it (see :func:`export_onnx`)."""
+    from perceptive_biped.training.trainer import load_policy
+
+    actor, config = load_policy(Path(checkpoint))
+    return export_onnx(actor, config, out_path)

@@ -1,0 +1,93 @@
+"""Network shapes, parameter counts, recurrent-state handling and ONNX export."""
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from perceptive_biped.policies.export import StepPolicy, export_onnx, run_onnx, zero_state
+from perceptive_biped.policies.models import FootHeightEncoder, LocomotionRNNModel
+
+GAUSSIAN = {"class_name": "GaussianDistribution", "init_std": 1.0, "std_type": "log"}
+
+
+def observations(n=3):
+    return TensorDict(
+        {"proprioception": torch.randn(n, 44), "heights": torch.randn(n, 636) * 0.1 - 1.0, "privileged": torch.randn(n, 26)},
+        batch_size=[n],
+    )
+
+
+def count(module):
+    return sum(p.numel() for p in module.parameters())
+
+
+def test_foot_encoder_is_shared_between_feet_with_the_reference_size():
+    encoder = FootHeightEncoder()
+    assert count(encoder) == 138_240
+    heights = torch.randn(5, 636)
+    latent = encoder(heights)
+    assert latent.shape == (5, 192)
+    torch.testing.assert_close(latent[:, :96], encoder(heights[:, :318].reshape(5, 1, 318)).reshape(5, 96))
+    torch.testing.assert_close(latent[:, 96:], encoder(heights[:, 318:].reshape(5, 1, 318)).reshape(5, 96))
+
+
+def test_teacher_and_baseline_shapes_and_parameter_counts():
+    obs = observations()
+    teacher = LocomotionRNNModel(obs, {"actor": ["proprioception", "heights"]}, "actor", 10, distribution_cfg=GAUSSIAN)
+    baseline = LocomotionRNNModel(obs, {"actor": ["proprioception"]}, "actor", 10, distribution_cfg=GAUSSIAN)
+    lstm_teacher = 4 * 256 * (236 + 256) + 8 * 256 + 4 * 256 * 512 + 8 * 256
+    assert count(teacher.rnn) == lstm_teacher == 1_032_192
+    assert count(teacher) == 138_240 + lstm_teacher + 256 * 10 + 10 + 10  # encoder, LSTM, head, log-std
+    assert count(baseline) == 4 * 256 * (44 + 256) + 8 * 256 + 4 * 256 * 512 + 8 * 256 + 2570 + 10
+    actions = teacher(obs, stochastic_output=True)
+    assert actions.shape == (3, 10) and teacher.get_output_log_prob(actions).shape == (3,)
+    assert teacher.rnn.hidden_state[0].shape == (2, 3, 256)
+
+
+def test_recurrent_state_is_reset_for_finished_envs_only():
+    obs = observations(4)
+    model = LocomotionRNNModel(obs, {"actor": ["proprioception", "heights"]}, "actor", 10, distribution_cfg=GAUSSIAN)
+    model(obs)
+    before = tuple(s.clone() for s in model.get_hidden_state())
+    model.reset(torch.tensor([0, 1, 0, 1]))
+    after = model.get_hidden_state()
+    for old, new in zip(before, after):
+        assert torch.all(new[:, [1, 3]] == 0)
+        torch.testing.assert_close(new[:, [0, 2]], old[:, [0, 2]])
+
+
+def test_onnx_export_matches_pytorch(tmp_path):
+    obs = observations(1)
+    groups = {"actor": ["proprioception", "heights"]}
+    actor = LocomotionRNNModel(obs, groups, "actor", 10, distribution_cfg=GAUSSIAN).eval()
+    actor.obs_normalizer._mean.normal_()  # non-trivial normalisation statistics
+    actor.obs_normalizer._std.uniform_(0.5, 2.0)
+    from perceptive_biped.training.config import TrainConfig, to_dict
+
+    config = {
+        "kind": "teacher",
+        "group_dims": {"proprioception": 44, "heights": 636},
+        "iteration": 0,
+        "env_steps": 0,
+        "train_config": to_dict(TrainConfig()),
+    }
+    onnx_path, metadata_path = export_onnx(actor, config, tmp_path / "policy.onnx")
+    step = StepPolicy(actor).eval()
+    h, c = zero_state(actor)
+    actor.reset()
+    for _ in range(5):
+        frame = observations(1)
+        with torch.no_grad():
+            expected = actor(TensorDict({k: frame[k] for k in groups["actor"]}, batch_size=[1]))
+            reference, h_next, c_next = step(frame["proprioception"], frame["heights"], h, c)
+        torch.testing.assert_close(expected, reference)
+        got = run_onnx(onnx_path, {"proprioception": frame["proprioception"].numpy(), "heights": frame["heights"].numpy(), "h_in": h.numpy(), "c_in": c.numpy()})
+        np.testing.assert_allclose(got[0], reference.numpy(), atol=1e-5)
+        np.testing.assert_allclose(got[1], h_next.numpy(), atol=1e-5)
+        h, c = torch.as_tensor(got[1]), torch.as_tensor(got[2])
+    import json
+
+    metadata = json.loads(metadata_path.read_text())
+    assert metadata["inputs"] == ["proprioception", "heights", "h_in", "c_in"]
+    assert metadata["pd_gains"]["kp_nm_per_rad"][:5] == [100.0, 100.0, 88.0, 96.0, 50.0]
+    assert len(metadata["normalization"]["mean"]) == 44 and metadata["lstm_state_shape"] == [2, 1, 256]

@@ -1,0 +1,148 @@
+"""Trainer: checkpoints, exact resume, schedules, corrupted/mismatched checkpoints, gloo data parallelism."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from perceptive_biped.training import checkpoint as ckpt
+from perceptive_biped.training.config import PPOConfig, ScheduleConfig, TrainConfig, from_dict, preset, to_dict
+from perceptive_biped.training.trainer import Trainer, load_policy
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def tiny(policy="teacher", critic="asymmetric", **schedule) -> TrainConfig:
+    config = preset("default", policy)
+    return dataclasses.replace(
+        config,
+        critic=critic,
+        env=dataclasses.replace(config.env, num_envs=4, num_threads=1),
+        ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=2, num_learning_epochs=1),
+        schedule=dataclasses.replace(config.schedule, **schedule) if schedule else config.schedule,
+    )
+
+
+def test_config_json_round_trip_for_every_preset():
+    for name in ("default", "paper", "flat"):
+        config = preset(name, "baseline")
+        assert from_dict(TrainConfig, json.loads(json.dumps(to_dict(config)))) == config
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset("fastest")
+    with pytest.raises(ValueError, match="unknown TrainConfig fields"):
+        from_dict(TrainConfig, {"learning_speed": 3})
+    with pytest.raises(ValueError, match="num_steps_per_env"):
+        PPOConfig(num_steps_per_env=0)
+
+
+def test_paper_preset_has_the_papers_hyperparameters():
+    config = preset("paper")
+    ppo, schedule = config.ppo, config.schedule
+    assert ppo.num_steps_per_env * config.env.num_envs == pytest.approx(50_000, rel=0.01)
+    assert (ppo.learning_rate, ppo.num_learning_epochs, ppo.gamma, ppo.lam, ppo.clip_param) == (1e-4, 5, 0.99, 0.95, 0.2)
+    assert config.critic == "recurrent" and config.env.model.sim_hz == 2000
+    assert (schedule.gait_switch_steps, schedule.terrain_ramp_start_steps, schedule.total_steps) == (10e6, 12e6, 60e6)
+    scaled = ScheduleConfig(scale=0.1)
+    assert scaled.steps("gait_switch_steps") == 1_000_000 and scaled.steps("total_steps") == 6_000_000
+
+
+@pytest.mark.parametrize("policy, critic", [("teacher", "asymmetric"), ("baseline", "recurrent")])
+def test_checkpoint_round_trip_and_resume_continue_counters_and_state(tmp_path, policy, critic):
+    trainer = Trainer(tiny(policy, critic), tmp_path, progress=False)
+    first = trainer.train(total_steps=2 * trainer.steps_per_iteration)
+    assert first.name == "iter_000002" and ckpt.latest_checkpoint(tmp_path) == first
+    actor, config = load_policy(first)
+    for name, value in trainer.alg.actor.state_dict().items():
+        torch.testing.assert_close(actor.state_dict()[name], value)
+    assert config["iteration"] == 2 and config["kind"] == policy
+
+    resumed = Trainer(tiny(policy, critic), tmp_path, resume=True, progress=False)
+    assert (resumed.iteration, resumed.env_steps) == (2, 2 * trainer.steps_per_iteration)
+    assert resumed.alg.learning_rate == trainer.alg.learning_rate
+    torch.testing.assert_close(resumed.alg.optimizer.state_dict()["state"][0]["exp_avg"], trainer.alg.optimizer.state_dict()["state"][0]["exp_avg"])
+    for name, value in trainer.alg.critic.state_dict().items():
+        torch.testing.assert_close(resumed.alg.critic.state_dict()[name], value)
+    final = resumed.train(total_steps=3 * trainer.steps_per_iteration)
+    assert final.name == "iter_000003" and resumed.iteration == 3
+    rows = (tmp_path / "progress.csv").read_text().strip().splitlines()
+    assert [int(r.split(",")[0]) for r in rows[1:]] == [1, 2, 3]
+    assert json.loads((tmp_path / "versions.json").read_text())["torch"] == torch.__version__
+    assert (tmp_path / "config.json").is_file() and any((tmp_path / "tensorboard").iterdir())
+
+
+def test_schedules_switch_the_gait_reward_and_ramp_the_terrain(tmp_path):
+    trainer = Trainer(tiny(gait_switch_steps=64, terrain_ramp_start_steps=0, terrain_ramp_end_steps=128), tmp_path, progress=False)
+    trainer.apply_schedules()
+    assert trainer.env.env.gait_clock_factor == 1.0
+    trainer.train(total_steps=4 * trainer.steps_per_iteration)  # 32 env steps per iteration
+    trainer.apply_schedules()
+    assert trainer.env.env.gait_clock_factor == 0.0
+    assert float(trainer.env.env.curriculum.difficulty[0]) == pytest.approx(1.0)
+
+
+def test_corrupted_and_mismatched_checkpoints_give_clear_errors(tmp_path):
+    trainer = Trainer(tiny(), tmp_path / "run", progress=False)
+    good = trainer.train(total_steps=trainer.steps_per_iteration)
+    broken = tmp_path / "broken"
+    import shutil
+
+    shutil.copytree(good, broken)
+    (broken / "policy.safetensors").write_bytes((good / "policy.safetensors").read_bytes()[:100])
+    with pytest.raises(ckpt.CheckpointError, match="corrupted checkpoint file .*policy.safetensors"):
+        load_policy(broken)
+    shutil.copy(good / "policy.safetensors", broken / "policy.safetensors")
+    (broken / "config.json").write_text("{not json")
+    with pytest.raises(ckpt.CheckpointError, match="corrupted checkpoint file .*config.json"):
+        load_policy(broken)
+    with pytest.raises(ckpt.CheckpointError, match="no checkpoint directory"):
+        load_policy(tmp_path / "nowhere")
+    # a baseline's weights in a teacher's checkpoint: shapes do not match
+    baseline = Trainer(tiny("baseline"), tmp_path / "baseline", progress=False).train(total_steps=32)
+    mismatched = tmp_path / "mismatched"
+    shutil.copytree(good, mismatched)
+    shutil.copy(baseline / "policy.safetensors", mismatched / "policy.safetensors")
+    with pytest.raises(ckpt.CheckpointError, match="does not match this model"):
+        load_policy(mismatched)
+    with pytest.raises(FileNotFoundError, match="--resume"):
+        Trainer(tiny(), tmp_path / "empty", resume=True, progress=False)
+
+
+def test_a_write_killed_midway_leaves_the_last_checkpoint_loadable(tmp_path, monkeypatch):
+    trainer = Trainer(tiny(), tmp_path, progress=False)
+    first = trainer.train(total_steps=trainer.steps_per_iteration)
+
+    def die(*args, **kwargs):
+        raise KeyboardInterrupt("killed while writing")
+
+    monkeypatch.setattr(ckpt, "save_file", die)
+    trainer.iteration += 1
+    with pytest.raises(KeyboardInterrupt):
+        trainer.save()
+    monkeypatch.undo()
+    assert ckpt.latest_checkpoint(tmp_path) == first
+    load_policy(first)
+    leftovers = [p for p in (tmp_path / "checkpoints").iterdir() if p.name.endswith(".tmp")]
+    assert leftovers == []
+
+
+@pytest.mark.timeout(300)
+def test_two_process_gloo_run_keeps_weights_synchronised(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    command = [
+        sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
+        "-m", "perceptive_biped.cli", "train", "teacher", "--run-dir", str(tmp_path),
+        "--config.env.num-envs", "2", "--config.env.num-threads", "1",
+        "--config.ppo.num-steps-per-env", "8", "--config.ppo.num-mini-batches", "1", "--config.ppo.num-learning-epochs", "1",
+        "--total-steps", "96", "--no-progress",
+    ]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, env=env, cwd=ROOT, timeout=280)
+    assert result.returncode == 0, result.stderr[-3000:]
+    report = json.loads((tmp_path / "distributed.json").read_text())
+    assert report["world_size"] == 2 and report["synchronised"]
+    actor, config = load_policy(ckpt.latest_checkpoint(tmp_path))
+    assert config["env_steps"] == 96 and config["iteration"] == 3  # 2 processes x 2 envs x 8 steps per iteration
