@@ -10,3 +10,7 @@ if not os.environ.get("MENAGERIE_ROOT") and _shared.is_dir():
 # MuJoCo picks its GL backend when first imported: headless test runs render through EGL
 if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
+
+# two processes each spinning two OpenMP threads on a 2-core machine slow PPO updates ~100x:
+# tests (and the benchmark scripts they start) use one torch thread
+os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -62,3 +62,16 @@ def test_terrain_generation_benchmark_prints_json():
     report = json.loads(result.stdout.strip().splitlines()[-1])
     assert set(report["generate_ms_per_field"]) >= {"hills", "stairs", "gaps"}
     assert report["reset_ms_per_env_with_terrain"] > 0
+
+
+def test_train_throughput_benchmark_prints_json():
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "train_throughput.py"), "--seconds", "3", "--num-envs", "4", "--threads", "1"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    for key in ("train_env_steps_per_s", "physics_only_steps_per_s", "ratio", "sim_hz", "preset"):
+        assert key in report
+    assert report["iterations"] >= 1 and 0 < report["ratio"] < 2

@@ -98,6 +98,9 @@ class TrainConfig:
             (MLP on proprioception, privileged and heights).
         checkpoint_minutes: wall-clock interval between checkpoints.
         log_every: iterations between TensorBoard/CSV rows.
+        torch_threads: intra-op threads of the PPO update (0 = torch's default). On a machine
+            shared with another training process keep the total at or below the core count:
+            oversubscribed OpenMP threads spin and slow updates by up to ~100×.
     """
 
     preset: str = "default"
@@ -112,6 +115,7 @@ class TrainConfig:
     device: str = "cpu"
     checkpoint_minutes: float = 10.0
     log_every: int = 1
+    torch_threads: int = 0
 
     def __post_init__(self) -> None:
         if self.policy not in POLICY_KINDS:
@@ -120,6 +124,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.critic must be one of {CRITIC_KINDS}, got {self.critic!r}")
         if not self.checkpoint_minutes > 0:
             raise ValueError(f"TrainConfig.checkpoint_minutes must be > 0, got {self.checkpoint_minutes}")
+        if self.torch_threads < 0:
+            raise ValueError(f"TrainConfig.torch_threads must be >= 0, got {self.torch_threads}")
         if self.log_every < 1:
             raise ValueError(f"TrainConfig.log_every must be >= 1, got {self.log_every}")
 

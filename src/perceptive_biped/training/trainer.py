@@ -122,6 +122,8 @@ class Trainer:
         env_config = dataclasses.replace(
             config.env, terrain=terrain, observation_groups=groups, seed=config.env.seed + 1000 * self.rank, device=device
         )
+        if config.torch_threads:
+            torch.set_num_threads(config.torch_threads)
         torch.manual_seed(config.seed + self.rank)
         self.env = RslRlCassieEnv(env_config)
         self.obs_groups = {"actor": config.actor_groups, "critic": config.critic_groups}
@@ -286,8 +288,9 @@ class Trainer:
         return synchronised
 
     # -- the loop -----------------------------------------------------------------------------
-    def train(self, total_steps: int | None = None) -> Path | None:
-        """Train until ``total_steps`` env steps (default: the schedule's total); returns the last checkpoint."""
+    def train(self, total_steps: int | None = None, max_seconds: float | None = None) -> Path | None:
+        """Train until ``total_steps`` env steps (default: the schedule's total) or ``max_seconds`` of
+        wall time, whichever comes first; returns the last checkpoint."""
         total = int(total_steps) if total_steps is not None else self.config.schedule.steps("total_steps")
         self._start_logs()
         from tqdm import tqdm
@@ -300,8 +303,9 @@ class Trainer:
         episode_logs: dict[str, list[float]] = {}
         returns_window: list[float] = []
         lengths_window: list[float] = []
+        started = time.monotonic()
         try:
-            while self.env_steps < total:
+            while self.env_steps < total and (max_seconds is None or time.monotonic() - started < max_seconds):
                 self.apply_schedules()
                 start = time.perf_counter()
                 with torch.inference_mode():
