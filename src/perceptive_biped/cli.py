@@ -7,6 +7,7 @@ Subcommands:
     terrain-preview  one PNG per terrain type and one of the height-noise modes.
     train  teacher|baseline: recurrent PPO training with checkpoints and resume.
     export a checkpoint to ONNX + metadata.json.
+    walk-check  flat-ground walking check of a policy (N seeded episodes, 1 m/s forward).
 """
 
 from __future__ import annotations
@@ -230,6 +231,35 @@ def run_export(args: ExportArgs) -> tuple[Path, Path]:
     return onnx_path, metadata_path
 
 
+@dataclasses.dataclass
+class WalkCheckArgs:
+    """Flat-ground walking check: 1 m/s forward, exactly N seeded episodes at 2 kHz, no randomisation."""
+
+    policy: Path
+    """Policy checkpoint directory."""
+    episodes: int = 50
+    """Episodes (one per env, run in parallel)."""
+    seed: int = 0
+    """Env seed."""
+    min_speed: float = 0.7
+    """Forward speed [m/s] an episode must average, without falling, to count as walking."""
+    json_out: Path | None = None
+    """Also write the result here."""
+
+
+def run_walk_check(args: WalkCheckArgs) -> dict:
+    """Run the check and print JSON."""
+    from perceptive_biped.evaluation.episodes import flat_walk_check
+
+    result = flat_walk_check(args.policy, episodes=args.episodes, seed=args.seed, min_speed_m_s=args.min_speed)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json_out is not None:
+        args.json_out.parent.mkdir(parents=True, exist_ok=True)
+        args.json_out.write_text(text)
+    return result
+
+
 def main() -> None:
     """Console entry point."""
     import sys
@@ -238,10 +268,10 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs},
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs},
         prog="perceptive-biped",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export}
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check}
     handlers[type(args)](args)
 
 

@@ -1,0 +1,1 @@
+"""Evaluation: exactly-N-episode rollouts of policies in the batched environment."""

@@ -1,0 +1,149 @@
+"""Exactly-N-episode evaluation of a policy in the batched environment.
+
+Every env runs exactly one episode (no auto-reset, so short failed episodes are not
+over-represented, unlike the reference's benchmark), with a fixed command, no domain
+randomisation, deterministic actions and a fresh recurrent state. Metrics per episode:
+
+* ``success`` — no fall in the episode (the paper's definition);
+* ``pass`` — success and the pelvis ended beyond ``far_edge_x_m`` (when an obstacle is given);
+* ``mean_speed`` — mean world-frame forward velocity v_x [m/s] while alive;
+* ``mean_abs_torque`` — mean |τ| over the 10 motors and the steps alive [N·m].
+
+Aggregates are means with standard errors of the mean.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from perceptive_biped.env.cassie_env import CassieEnv
+from perceptive_biped.env.config import CommandConfig, DomainRandomizationConfig, EnvConfig
+from perceptive_biped.robot.cassie import CassieModelConfig
+from perceptive_biped.terrain.curriculum import TerrainConfig
+
+FORWARD_ONLY = CommandConfig(
+    zero=0.0, turn_in_place=0.0, forward=1.0, backward=0.0, left=0.0, right=0.0, random_heading=0.0, resample_during_episode=False
+)
+
+
+@dataclasses.dataclass
+class EpisodeResults:
+    """Per-episode arrays (length N) and their aggregates."""
+
+    success: np.ndarray
+    passed: np.ndarray | None
+    mean_speed: np.ndarray
+    mean_abs_torque: np.ndarray
+    length_steps: np.ndarray
+
+    def summary(self) -> dict[str, float]:
+        """Means and standard errors of the mean."""
+
+        def mean_sem(values: np.ndarray) -> tuple[float, float]:
+            values = np.asarray(values, dtype=float)
+            sem = float(values.std(ddof=1) / np.sqrt(len(values))) if len(values) > 1 else 0.0
+            return float(values.mean()), sem
+
+        out = {"episodes": int(len(self.success))}
+        for name, values in (("success", self.success), ("speed", self.mean_speed), ("torque", self.mean_abs_torque)):
+            mean, sem = mean_sem(values)
+            key = {"success": "success_rate", "speed": "mean_speed", "torque": "mean_abs_torque"}[name]
+            out[key], out[f"{name}_sem"] = mean, sem
+        if self.passed is not None:
+            out["pass_rate"], out["pass_sem"] = mean_sem(self.passed)
+        out["mean_length_steps"] = float(np.mean(self.length_steps))
+        return out
+
+
+def evaluation_env_config(
+    episodes: int,
+    seed: int,
+    groups: tuple[str, ...],
+    sim_hz: float = 2000.0,
+    num_threads: int = 0,
+    randomize: bool = False,
+) -> EnvConfig:
+    """Env config for evaluation: forward 1 m/s, 2 kHz physics, flat until set.
+
+    Without randomisation every episode on the same terrain is the same simulation; ``randomize``
+    draws masses, damping and friction per episode from ``seed`` so episodes differ.
+    """
+    return EnvConfig(
+        num_envs=episodes,
+        seed=seed,
+        num_threads=num_threads,
+        model=CassieModelConfig(sim_hz=sim_hz),
+        commands=FORWARD_ONLY,
+        randomization=DomainRandomizationConfig(enabled=randomize),
+        terrain=TerrainConfig(enabled=False),
+        observation_groups=groups,
+    )
+
+
+def run_episodes(
+    actor: torch.nn.Module,
+    env: CassieEnv,
+    heights_m: np.ndarray | None = None,
+    far_edge_x_m: float | None = None,
+) -> EpisodeResults:
+    """Run one episode in every env of ``env`` with ``actor`` acting deterministically.
+
+    ``heights_m`` (rows, cols) is written into every env's field first (None keeps the fields).
+    """
+    n = env.num_envs
+    if heights_m is not None:
+        env.set_terrain(np.arange(n), np.repeat(np.asarray(heights_m)[None], n, axis=0))
+    obs = env.reset()
+    actor.reset()
+    alive = torch.ones(n, dtype=torch.bool)
+    failed = torch.zeros(n, dtype=torch.bool)
+    speed_sum = torch.zeros(n)
+    torque_sum = torch.zeros(n)
+    steps = torch.zeros(n)
+    with torch.inference_mode():
+        for _ in range(env.max_episode_length):
+            actions = actor(obs)
+            obs, _, dones, extras = env.step(actions)
+            speed_sum += torch.where(alive, env.state.base_lin_vel_world[:, 0], 0.0)
+            torque_sum += torch.where(alive, env.state.torque.abs().mean(-1), 0.0)
+            steps += alive.float()
+            failed |= alive & extras["terminated"]
+            alive &= ~dones
+            if not alive.any():
+                break
+    passed = None
+    if far_edge_x_m is not None:
+        passed = (~failed & (env.state.base_pos[:, 0] > far_edge_x_m)).numpy()
+    return EpisodeResults(
+        success=(~failed).numpy(),
+        passed=passed,
+        mean_speed=(speed_sum / steps.clamp(min=1)).numpy(),
+        mean_abs_torque=(torque_sum / steps.clamp(min=1)).numpy(),
+        length_steps=steps.numpy(),
+    )
+
+
+def flat_walk_check(checkpoint: Path, episodes: int = 50, seed: int = 0, min_speed_m_s: float = 0.7) -> dict:
+    """The learning proof: 1 m/s forward on flat ground, exactly ``episodes`` episodes at 2 kHz.
+
+    Episodes differ by their domain randomisation (masses, damping, friction drawn from ``seed``).
+    An episode counts as walking when it does not fall and averages ≥ ``min_speed_m_s`` forward.
+    """
+    from perceptive_biped.training.trainer import load_policy
+
+    actor, config = load_policy(Path(checkpoint))
+    groups = tuple(config["obs_groups"]["actor"])
+    env = CassieEnv(evaluation_env_config(episodes, seed, groups, randomize=True), auto_reset=False)
+    results = run_episodes(actor, env)
+    walking = results.success & (results.mean_speed >= min_speed_m_s)
+    return {
+        "checkpoint": str(checkpoint),
+        "env_steps_trained": config["env_steps"],
+        "walking_fraction": float(walking.mean()),
+        "min_speed_m_s": min_speed_m_s,
+        **results.summary(),
+    }
