@@ -8,6 +8,7 @@ Subcommands:
     train  teacher|baseline: recurrent PPO training with checkpoints and resume.
     export a checkpoint to ONNX + metadata.json.
     walk-check  flat-ground walking check of a policy (N seeded episodes, 1 m/s forward).
+    collect  teacher rollouts for student distillation; `train student` distils from them.
 """
 
 from __future__ import annotations
@@ -181,13 +182,74 @@ class TrainCommand:
     """Disable the progress bar."""
 
 
+@dataclasses.dataclass
+class StudentCommand:
+    """Distil the student from a collected dataset (the paper's method)."""
+
+    data: Path
+    """Dataset directory written by `perceptive-biped collect` (with train/ and test/)."""
+    run_dir: Path = Path("runs/student")
+    """Run directory: config, progress.csv, checkpoints/."""
+    config: "StudentTrainConfig" = None  # type: ignore[assignment]
+    """Distillation hyperparameters."""
+    no_progress: bool = False
+    """Disable the progress bar."""
+
+
+@dataclasses.dataclass
+class CollectArgs:
+    """Roll a teacher out deterministically and store student training data (train + 20 % test)."""
+
+    teacher: Path
+    """Teacher checkpoint directory."""
+    out: Path
+    """New dataset directory."""
+    steps: int = 1_000_000
+    """Training env steps (the test split adds test_fraction × steps)."""
+    num_envs: int = 32
+    """Parallel envs."""
+    seed: int = 0
+    """Env seed (the test split uses seed + 1)."""
+    test_fraction: float = 0.2
+    """Size of the test split relative to steps."""
+    threads: int = 0
+    """MuJoCo C threads (0 = all cores)."""
+
+
+def run_collect(args: CollectArgs) -> dict:
+    """Collect and print the steps written per split."""
+    from perceptive_biped.training.distill import collect
+
+    written = collect(args.teacher, args.out, args.steps, num_envs=args.num_envs, seed=args.seed, test_fraction=args.test_fraction, num_threads=args.threads)
+    print(json.dumps(written))
+    return written
+
+
+def run_train_student(argv: list[str]):
+    """``perceptive-biped train student --data DIR --run-dir DIR [--config.epochs N ...]``."""
+    from perceptive_biped.training.distill import StudentTrainConfig, StudentTrainer
+
+    globals()["StudentTrainConfig"] = StudentTrainConfig
+    command = tyro.cli(StudentCommand, args=argv, prog="perceptive-biped train student", default=StudentCommand(data=Path("data"), config=StudentTrainConfig()))
+    trainer = StudentTrainer(command.config, command.data, command.run_dir)
+    rows = trainer.train(progress=not command.no_progress)
+    print(json.dumps(rows[-1]))
+    return rows
+
+
 def run_train(argv: list[str]) -> Path | None:
     """``perceptive-biped train teacher|baseline --run-dir DIR [--preset P] [...overrides]``."""
     from perceptive_biped.training.config import PRESETS, TrainConfig, preset
     from perceptive_biped.training.trainer import Trainer
 
+    if argv and argv[0] == "student":
+        run_train_student(argv[1:])
+        return None
     if not argv or argv[0] not in ("teacher", "baseline"):
-        raise SystemExit("usage: perceptive-biped train teacher|baseline --run-dir DIR [--preset default|paper|flat] [options]")
+        raise SystemExit(
+            "usage: perceptive-biped train teacher|baseline --run-dir DIR [--preset default|paper|flat] [options]\n"
+            "       perceptive-biped train student --data DIR --run-dir DIR [options]"
+        )
     policy, rest = argv[0], list(argv[1:])
     preset_name = "default"
     if "--preset" in rest:
@@ -268,10 +330,10 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs},
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs},
         prog="perceptive-biped",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check}
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check, CollectArgs: run_collect}
     handlers[type(args)](args)
 
 

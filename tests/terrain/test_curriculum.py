@@ -42,6 +42,15 @@ def test_fixed_mode_and_state_round_trip_through_json():
         TerrainCurriculum(TerrainConfig(curriculum="adaptive"), num_envs=5).load_state_dict(source.state_dict())
 
 
+def test_mixed_mode_draws_full_difficulty_half_the_time_else_uniform():
+    curriculum = TerrainCurriculum(TerrainConfig(curriculum="mixed"), num_envs=20_000)
+    curriculum.draw_for_reset(torch.arange(20_000), np.random.default_rng(0))
+    levels = curriculum.difficulty.numpy()
+    assert abs(np.mean(levels == 1.0) - 0.5) < 0.02
+    below = levels[levels < 1.0]
+    assert abs(below.mean() - 0.5) < 0.02 and below.min() >= 0.0
+
+
 def test_sampling_weights_normalise_and_skip_zero_weights():
     names, probabilities = TerrainConfig(weights=(("hills", 3.0), ("stairs", 1.0), ("flat", 0.0))).probabilities()
     assert names == ("hills", "stairs")

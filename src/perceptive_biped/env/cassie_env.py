@@ -396,6 +396,7 @@ class CassieEnv:
         """Draw each reset env's terrain type and build it at its curriculum difficulty."""
         names, probabilities = self.config.terrain.probabilities()
         choice = self.rng.choice(len(names), size=len(env_ids), p=probabilities)
+        self.curriculum.draw_for_reset(ids, self.rng)
         difficulty = self.curriculum.difficulty[ids].cpu().numpy()
         field = self.config.model.height_field
         changed, heights = [], []

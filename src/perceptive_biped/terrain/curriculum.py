@@ -6,6 +6,8 @@
   when the robot covered at least ``progress_fraction`` of the commanded distance and falls by
   ``step_down`` when it fell (the legged_gym / Rudin et al. rule, in difficulty units).
 * ``fixed``: every env at ``fixed_difficulty`` (evaluation, tests).
+* ``mixed``: at every reset, difficulty 1 with probability ``full_difficulty_probability``, else
+  U(0, 1) (the reference's student data collection).
 
 The state (mode, step count, per-env levels) round-trips through :meth:`state_dict` as plain
 JSON-able values, for checkpoints.
@@ -21,7 +23,7 @@ import torch
 
 from perceptive_biped.terrain.generators import TERRAIN_TYPES
 
-CURRICULUM_MODES = ("linear", "adaptive", "fixed")
+CURRICULUM_MODES = ("linear", "adaptive", "fixed", "mixed")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +39,7 @@ class TerrainConfig:
         initial_difficulty: start level in ``adaptive`` mode.
         step_up / step_down: adaptive level changes per episode.
         progress_fraction: share of the commanded distance that counts as progress.
+        full_difficulty_probability: ``mixed`` mode's chance of difficulty 1 at a reset.
     """
 
     enabled: bool = True
@@ -57,6 +60,7 @@ class TerrainConfig:
     step_up: float = 0.1
     step_down: float = 0.1
     progress_fraction: float = 0.5
+    full_difficulty_probability: float = 0.5
 
     def __post_init__(self) -> None:
         names = [name for name, _ in self.weights]
@@ -71,7 +75,7 @@ class TerrainConfig:
             raise ValueError(
                 f"TerrainConfig: need 0 <= ramp_start_steps < ramp_end_steps, got {self.ramp_start_steps}, {self.ramp_end_steps}"
             )
-        for name in ("fixed_difficulty", "initial_difficulty", "step_up", "step_down", "progress_fraction"):
+        for name in ("fixed_difficulty", "initial_difficulty", "step_up", "step_down", "progress_fraction", "full_difficulty_probability"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value <= 1.0):
                 raise ValueError(f"TerrainConfig.{name} must lie in [0, 1], got {value!r}")
@@ -89,7 +93,9 @@ class TerrainCurriculum:
     def __init__(self, config: TerrainConfig, num_envs: int, device: torch.device | str = "cpu"):
         self.config = config
         self.env_steps = 0
-        start = {"linear": 0.0, "adaptive": config.initial_difficulty, "fixed": config.fixed_difficulty}[config.curriculum]
+        start = {"linear": 0.0, "adaptive": config.initial_difficulty, "fixed": config.fixed_difficulty, "mixed": 1.0}[
+            config.curriculum
+        ]
         self.difficulty = torch.full((num_envs,), start, dtype=torch.float32, device=torch.device(device))
         if config.curriculum == "linear":
             self.set_env_steps(0)
@@ -111,6 +117,14 @@ class TerrainCurriculum:
         level = self.difficulty[env_ids]
         level = level + self.config.step_up * progressed.float() - self.config.step_down * fell.float()
         self.difficulty[env_ids] = level.clamp(0.0, 1.0)
+
+    def draw_for_reset(self, env_ids: torch.Tensor, rng: np.random.Generator) -> None:
+        """``mixed`` mode: draw the difficulty of the episodes about to start (no-op otherwise)."""
+        if self.config.curriculum != "mixed" or len(env_ids) == 0:
+            return
+        full = rng.random(len(env_ids)) < self.config.full_difficulty_probability
+        level = np.where(full, 1.0, rng.uniform(0.0, 1.0, len(env_ids)))
+        self.difficulty[env_ids] = torch.as_tensor(level, dtype=torch.float32, device=self.difficulty.device)
 
     def state_dict(self) -> dict:
         """JSON-able state: mode, env steps and per-env levels."""

@@ -96,7 +96,8 @@ def save_checkpoint(
         if training_state is not None:
             state_dir = tmp / STATE_DIR
             state_dir.mkdir()
-            save_file(_tensors(training_state["critic"]), state_dir / "critic.safetensors")
+            if training_state.get("critic"):
+                save_file(_tensors(training_state["critic"]), state_dir / "critic.safetensors")
             opt_tensors, opt_meta = optimizer_to_tensors(training_state["optimizer"])
             save_file(_tensors(opt_tensors), state_dir / "optimizer.safetensors")
             save_file(_tensors(training_state.get("rng_tensors", {})) or {"_": torch.zeros(1)}, state_dir / "rng.safetensors")
@@ -147,7 +148,8 @@ def load_checkpoint(directory: Path, *, training_state: bool = False) -> dict:
             meta = json.loads((state_dir / "state.json").read_text())
         except (FileNotFoundError, json.JSONDecodeError) as err:
             raise CheckpointError(f"corrupted checkpoint file {state_dir / 'state.json'}: {err}") from err
-        out["critic"] = _load_tensors(state_dir / "critic.safetensors")
+        critic_path = state_dir / "critic.safetensors"
+        out["critic"] = _load_tensors(critic_path) if critic_path.exists() else {}
         out["optimizer"] = optimizer_from_tensors(_load_tensors(state_dir / "optimizer.safetensors"), meta.pop("optimizer"))
         out["rng_tensors"] = _load_tensors(state_dir / "rng.safetensors")
         out["json"] = meta

@@ -1,0 +1,227 @@
+"""Student distillation, the paper's method: collect teacher rollouts, then supervised training.
+
+``collect`` rolls the teacher out deterministically with domain randomisation, the height noise
+model and the student terrain mix (the five training terrains and flat, difficulty 1 with
+probability 0.5, else uniform), storing proprioception, noisy and clean heights, teacher actions
+and episode ends (:mod:`perceptive_biped.training.dataset`); a separate test split of
+``test_fraction`` × the steps is collected with another seed.
+
+``StudentTrainer`` fits :class:`~perceptive_biped.policies.student.StudentPolicy` on whole-episode
+sequences (12 per batch, Adam 1e-3, the paper's preset), loss = action MSE + 0.5 · reconstruction
+MSE with padded steps masked, logging the test loss every epoch and checkpointing like the
+teacher trainer.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from perceptive_biped.env.cassie_env import CassieEnv
+from perceptive_biped.env.config import EnvConfig
+from perceptive_biped.policies.student import StudentPolicy, distillation_loss
+from perceptive_biped.terrain.curriculum import TerrainConfig
+from perceptive_biped.training import checkpoint as ckpt
+from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
+from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset
+
+STUDENT_TERRAINS = TerrainConfig(
+    curriculum="mixed",
+    weights=(("hills", 1.0), ("edges", 1.0), ("quantized_hills", 1.0), ("squares", 1.0), ("stairs", 1.0), ("flat", 1.0), ("gaps", 0.0)),
+)
+
+
+def collection_env_config(teacher_config: dict, num_envs: int, seed: int, num_threads: int = 0) -> EnvConfig:
+    """The teacher's env with the student terrain mix, noise and all three height groups."""
+    train = from_dict(TrainConfig, teacher_config["train_config"])
+    return dataclasses.replace(
+        train.env,
+        num_envs=num_envs,
+        seed=seed,
+        num_threads=num_threads,
+        terrain=STUDENT_TERRAINS,
+        observation_groups=("proprioception", "heights", "noisy_heights"),
+    )
+
+
+def collect(
+    teacher: Path,
+    out_dir: Path,
+    steps: int,
+    num_envs: int = 32,
+    shard_steps: int = 300,
+    seed: int = 0,
+    test_fraction: float = 0.2,
+    num_threads: int = 0,
+    progress: bool = True,
+) -> dict[str, int]:
+    """Collect ``steps`` training and ``test_fraction``·``steps`` test env steps; returns steps per split."""
+    from tqdm import tqdm
+
+    from perceptive_biped.training.trainer import load_policy
+
+    if steps < 1 or num_envs < 1 or shard_steps < 1:
+        raise ValueError(f"steps, num_envs and shard_steps must be >= 1, got {steps}, {num_envs}, {shard_steps}")
+    actor, config = load_policy(Path(teacher))
+    if config.get("kind") != "teacher":
+        raise ValueError(f"{teacher} is a {config.get('kind')!r} checkpoint; collection needs a teacher")
+    normalizer = actor.obs_normalizer
+    metadata = {
+        "teacher": str(teacher),
+        "teacher_env_steps": config["env_steps"],
+        "proprio_mean": normalizer.mean.tolist() if hasattr(normalizer, "_mean") else None,
+        "proprio_std": normalizer.std.tolist() if hasattr(normalizer, "_std") else None,
+    }
+    written = {}
+    for split, split_steps, split_seed in (("train", steps, seed), ("test", int(round(test_fraction * steps)), seed + 1)):
+        if split_steps == 0:
+            continue
+        env_config = collection_env_config(config, num_envs, split_seed, num_threads)
+        env = CassieEnv(env_config)
+        writer = DatasetWriter(Path(out_dir) / split, {**metadata, "env": to_dict(env_config)})
+        obs = env.reset()
+        actor.reset()
+        total = 0
+        bar = tqdm(total=split_steps, desc=f"collect {split}", unit="step", unit_scale=True, disable=not progress)
+        while total < split_steps:
+            length = min(shard_steps, -(-(split_steps - total) // num_envs))
+            arrays = {f: [] for f in ("proprioception", "noisy_heights", "heights", "teacher_actions")}
+            done_flags = []
+            with torch.inference_mode():
+                for _ in range(length):
+                    actions = actor(TensorDict({g: obs[g] for g in ("proprioception", "heights")}, batch_size=[num_envs]))
+                    for group in ("proprioception", "noisy_heights", "heights"):
+                        arrays[group].append(obs[group].numpy())
+                    arrays["teacher_actions"].append(actions.numpy())
+                    obs, _, dones, _ = env.step(actions)
+                    actor.reset(dones.long())
+                    done_flags.append(dones.numpy())
+            writer.add_shard({k: np.stack(v) for k, v in arrays.items()}, np.stack(done_flags))
+            total += length * num_envs
+            bar.update(length * num_envs)
+        bar.close()
+        written[split] = total
+    return written
+
+
+@dataclasses.dataclass(frozen=True)
+class StudentTrainConfig:
+    """Distillation hyperparameters (``paper`` values by default)."""
+
+    epochs: int = 100
+    batch_size: int = 12
+    learning_rate: float = 1e-3
+    reconstruction_weight: float = 0.5
+    chunk_steps: int | None = None
+    seed: int = 0
+    max_grad_norm: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ValueError(f"epochs and batch_size must be >= 1, got {self.epochs}, {self.batch_size}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if self.chunk_steps is not None and self.chunk_steps < 1:
+            raise ValueError(f"chunk_steps must be >= 1 or None, got {self.chunk_steps}")
+
+
+class StudentTrainer:
+    """Supervised distillation of the student on a collected dataset."""
+
+    def __init__(self, config: StudentTrainConfig, data_dir: Path, run_dir: Path):
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.train_data = EpisodeDataset(Path(data_dir) / "train")
+        test_dir = Path(data_dir) / "test"
+        self.test_data = EpisodeDataset(test_dir) if (test_dir / "index.json").exists() else None
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        self.student = StudentPolicy()
+        metadata = self.train_data.index["metadata"]
+        if metadata.get("proprio_mean") is not None:
+            self.student.set_normalization(torch.tensor(metadata["proprio_mean"]), torch.tensor(metadata["proprio_std"]))
+        self.optimizer = torch.optim.Adam(self.student.parameters(), lr=config.learning_rate)
+        self.epoch = 0
+        self.wall_s = 0.0
+
+    def _losses(self, batch) -> dict[str, torch.Tensor]:
+        outputs, _ = self.student(batch.proprioception, batch.noisy_heights)
+        return distillation_loss(outputs, batch.teacher_actions, batch.heights, batch.mask, self.config.reconstruction_weight)
+
+    def evaluate(self, dataset: EpisodeDataset) -> dict[str, float]:
+        """Step-weighted mean losses over a dataset."""
+        sums, steps = {}, 0.0
+        with torch.no_grad():
+            for batch in dataset.batches(self.config.batch_size, chunk_steps=self.config.chunk_steps):
+                weight = float(batch.mask.sum())
+                for key, value in self._losses(batch).items():
+                    sums[key] = sums.get(key, 0.0) + float(value) * weight
+                steps += weight
+        return {key: value / steps for key, value in sums.items()}
+
+    def save(self) -> Path:
+        """Checkpoint the student (and the optimizer, for resuming)."""
+        directory = self.run_dir / "checkpoints" / f"epoch_{self.epoch:04d}"
+        config = {"kind": "student", "epoch": self.epoch, "student_config": to_dict(self.config), "data": str(self.train_data.directory)}
+        training_state = {
+            "critic": {},
+            "optimizer": self.optimizer.state_dict(),
+            "rng_tensors": {"torch": torch.get_rng_state()},
+            "json": {"epoch": self.epoch, "wall_s": self.wall_s, "numpy_rng": self.rng.bit_generator.state},
+        }
+        ckpt.save_checkpoint(directory, self.student.state_dict(), config, training_state)
+        ckpt.mark_latest(self.run_dir, directory)
+        return directory
+
+    def train(self, epochs: int | None = None, progress: bool = True) -> list[dict[str, float]]:
+        """Train for ``epochs`` (default: the config's); returns one log row per epoch."""
+        from tqdm import tqdm
+
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        ckpt.write_json_atomic(self.run_dir / "config.json", to_dict(self.config))
+        rows = []
+        for _ in tqdm(range(epochs or self.config.epochs), desc="distill", unit="epoch", disable=not progress):
+            start = time.perf_counter()
+            sums, steps = {}, 0.0
+            for batch in self.train_data.batches(self.config.batch_size, self.rng, self.config.chunk_steps):
+                losses = self._losses(batch)
+                self.optimizer.zero_grad()
+                losses["loss"].backward()
+                if self.config.max_grad_norm:
+                    torch.nn.utils.clip_grad_norm_(self.student.parameters(), self.config.max_grad_norm)
+                self.optimizer.step()
+                weight = float(batch.mask.sum())
+                for key, value in losses.items():
+                    sums[key] = sums.get(key, 0.0) + float(value.detach()) * weight
+                steps += weight
+            self.epoch += 1
+            self.wall_s += time.perf_counter() - start
+            row = {"epoch": self.epoch, "wall_s": round(self.wall_s, 3), **{f"train_{k}": v / steps for k, v in sums.items()}}
+            if self.test_data is not None:
+                row.update({f"test_{k}": v for k, v in self.evaluate(self.test_data).items()})
+            rows.append(row)
+            path = self.run_dir / "progress.csv"
+            new = not path.exists()
+            with open(path, "a", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=list(row))
+                if new:
+                    writer.writeheader()
+                writer.writerow(row)
+            self.save()
+        return rows
+
+
+def load_student(directory: Path) -> tuple[StudentPolicy, dict]:
+    """Load a student checkpoint (eval mode) and its config."""
+    data = ckpt.load_checkpoint(Path(directory))
+    if data["config"].get("kind") != "student":
+        raise ckpt.CheckpointError(f"{directory} is a {data['config'].get('kind')!r} checkpoint, not a student")
+    student = StudentPolicy()
+    ckpt.load_module_state(student, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
+    return student.eval(), data["config"]

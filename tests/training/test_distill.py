@@ -1,0 +1,67 @@
+"""Dataset round trip, collection and distillation end to end (tiny, on CPU)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from perceptive_biped.training.config import preset
+from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset, segments_of
+from perceptive_biped.training.distill import StudentTrainConfig, StudentTrainer, collect, load_student
+from perceptive_biped.training.trainer import Trainer
+
+
+def test_dataset_round_trip_preserves_values_and_episode_boundaries(tmp_path):
+    rng = np.random.default_rng(0)
+    steps, envs = 7, 3
+    arrays = {
+        "proprioception": rng.normal(size=(steps, envs, 44)).astype(np.float32),
+        "noisy_heights": rng.normal(size=(steps, envs, 636)).astype(np.float16),
+        "heights": rng.normal(size=(steps, envs, 636)).astype(np.float16),
+        "teacher_actions": rng.normal(size=(steps, envs, 10)).astype(np.float32),
+    }
+    done = np.zeros((steps, envs), bool)
+    done[2, 0] = done[6, 0] = done[4, 2] = True
+    writer = DatasetWriter(tmp_path / "train")
+    writer.add_shard(arrays, done)
+    with pytest.raises(FileExistsError):
+        DatasetWriter(tmp_path / "train")
+    dataset = EpisodeDataset(tmp_path / "train")
+    assert sorted(dataset.segments) == sorted([(0, 0, 0, 3), (0, 0, 3, 7), (0, 1, 0, 7), (0, 2, 0, 5), (0, 2, 5, 7)])
+    assert dataset.num_steps == steps * envs
+    assert isinstance(dataset.shards[0]["heights"], np.memmap)
+    batch = next(dataset.batches(batch_size=10))
+    assert batch.mask.shape == (7, 5) and batch.mask.sum() == 21
+    column = [s[1:] for s in dataset.segments].index((2, 0, 5))
+    np.testing.assert_array_equal(batch.proprioception[:5, column].numpy(), arrays["proprioception"][:5, 2])
+    np.testing.assert_array_equal(batch.heights[:5, column].numpy(), arrays["heights"][:5, 2].astype(np.float32))
+    assert torch.all(batch.proprioception[5:, column] == 0) and torch.all(batch.mask[5:, column] == 0)
+    chunks = list(dataset.batches(batch_size=100, chunk_steps=2))[0]
+    assert chunks.mask.shape[0] == 2
+    assert segments_of(np.array([[False], [True]])) == [(0, 0, 2)]
+
+
+def test_collect_and_distill_end_to_end_lowers_both_losses(tmp_path):
+    config = preset("default", "teacher")
+    config = dataclasses.replace(
+        config,
+        env=dataclasses.replace(config.env, num_envs=2, num_threads=1),
+        ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=1, num_learning_epochs=1),
+    )
+    teacher = Trainer(config, tmp_path / "teacher", progress=False).train(total_steps=16)
+    written = collect(teacher, tmp_path / "data", steps=240, num_envs=4, shard_steps=30, num_threads=1, progress=False)
+    assert written == {"train": 240, "test": 48}
+    train = EpisodeDataset(tmp_path / "data" / "train")
+    assert train.num_steps == 240 and len(train.index["shards"]) == 2
+    trainer = StudentTrainer(StudentTrainConfig(epochs=6, batch_size=4, learning_rate=1e-3), tmp_path / "data", tmp_path / "student")
+    rows = trainer.train(progress=False)
+    assert rows[-1]["train_action"] < rows[0]["train_action"]
+    assert rows[-1]["train_reconstruction"] < rows[0]["train_reconstruction"]
+    assert "test_loss" in rows[-1]
+    student, saved = load_student(tmp_path / "student" / "checkpoints" / "epoch_0006")
+    assert saved["epoch"] == 6
+    with pytest.raises(ValueError, match="collection needs a teacher"):
+        baseline_config = dataclasses.replace(config, policy="baseline")
+        baseline = Trainer(baseline_config, tmp_path / "baseline", progress=False).train(total_steps=16)
+        collect(baseline, tmp_path / "data2", steps=8, num_envs=2, progress=False)
