@@ -81,3 +81,25 @@ def test_training_lowers_both_losses_and_reconstructs_noise_free_heights():
         optimizer.step()
     assert losses["action"].item() < 0.5 * first["action"]
     assert losses["reconstruction"].item() < 0.5 * first["reconstruction"]
+
+
+def test_student_onnx_export_matches_pytorch(tmp_path):
+    import numpy as np
+
+    from perceptive_biped.policies.export import StudentStep, export_student_onnx, run_onnx
+
+    torch.manual_seed(1)
+    student = StudentPolicy().eval()
+    onnx_path, metadata_path = export_student_onnx(student, {"epoch": 0}, tmp_path / "student.onnx")
+    step = StudentStep(student)
+    state = student.initial_state(1)
+    states = [state.gru1, state.gru2, state.lstm_h, state.lstm_c]
+    p, h = batch(t=4, n=1)
+    for t in range(4):
+        with torch.no_grad():
+            reference = step(p[t], h[t], *states)
+        got = run_onnx(onnx_path, {"proprioception": p[t].numpy(), "noisy_heights": h[t].numpy(), "gru1_in": states[0].numpy(), "gru2_in": states[1].numpy(), "h_in": states[2].numpy(), "c_in": states[3].numpy()})
+        for ours, theirs in zip(got, reference):
+            np.testing.assert_allclose(ours, theirs.numpy(), atol=1e-5)
+        states = [torch.as_tensor(x) for x in got[4:]]
+    assert "alpha" in metadata_path.read_text()

@@ -141,9 +141,74 @@ def run_onnx(path: Path, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
     return session.run(None, {k: np.asarray(v, dtype=np.float32) for k, v in feeds.items()})
 
 
+class StudentStep(nn.Module):
+    """One student step with explicit GRU and LSTM states (what ONNX exports)."""
+
+    def __init__(self, student: nn.Module):
+        super().__init__()
+        self.student = copy.deepcopy(student).eval()
+
+    def forward(self, proprioception, noisy_heights, gru1, gru2, h, c):
+        """→ actions, reconstruction, alpha, beta and the next states."""
+        from perceptive_biped.policies.student import StudentState
+
+        out, state = self.student(proprioception, noisy_heights, StudentState(gru1, gru2, h, c))
+        return out["actions"], out["reconstruction"], out["alpha"], out["beta"], state.gru1, state.gru2, state.lstm_h, state.lstm_c
+
+
+STUDENT_INPUTS = ["proprioception", "noisy_heights", "gru1_in", "gru2_in", "h_in", "c_in"]
+STUDENT_OUTPUTS = ["actions", "reconstruction", "alpha", "beta", "gru1_out", "gru2_out", "h_out", "c_out"]
+
+
+def export_student_onnx(student: nn.Module, config: dict, out_path: Path) -> tuple[Path, Path]:
+    """Write the student's ONNX graph (GRU and LSTM states in and out) and ``metadata.json``."""
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    step = StudentStep(student)
+    state = student.initial_state(1)
+    inputs = (torch.zeros(1, 44), torch.zeros(1, 636) - 1.0, state.gru1, state.gru2, state.lstm_h, state.lstm_c)
+    tmp = out_path.with_name(f".{out_path.name}.tmp")
+    torch.onnx.export(step, inputs, str(tmp), input_names=STUDENT_INPUTS, output_names=STUDENT_OUTPUTS, opset_version=18, dynamo=False)
+    tmp.replace(out_path)
+    cassie = CassieModel(CassieModelConfig())
+    metadata = {
+        "format": 1,
+        "policy": "student",
+        "inputs": STUDENT_INPUTS,
+        "outputs": STUDENT_OUTPUTS,
+        "state_shapes": {name: list(t.shape) for name, t in zip(STUDENT_INPUTS[2:], inputs[2:])},
+        "observation_layout": {
+            "proprioception": [{"name": n, "size": s, "meaning": m} for n, s, m in PROPRIOCEPTION_LAYOUT],
+            "noisy_heights": "terrain height minus pelvis height [m] from the robot's height map, left foot's 318 points then the right's",
+        },
+        "normalization": {"proprio_mean": student.proprio_mean.tolist(), "proprio_std": student.proprio_std.tolist(), "inside_graph": True},
+        "gates": "alpha (192): trust in the encoded heights; beta (636): trust in each raw sample of the reconstruction",
+        "action": {
+            "pd_target_rad": "action * scale + neutral, clipped to target_range",
+            "scale": ACTION_SCALE_RAD.tolist(),
+            "neutral_rad": NEUTRAL_TARGETS_RAD.tolist(),
+            "target_range_rad": cassie.indices.actuator_joint_range_rad.tolist(),
+        },
+        "motors": list(MOTOR_NAMES),
+        "pd_gains": {"kp_nm_per_rad": cassie.model.actuator_gainprm[:, 0].tolist(), "kd_nm_s_per_rad": (-cassie.model.actuator_biasprm[:, 2]).tolist()},
+        "torque_limits_nm": cassie.indices.torque_limit_nm.tolist(),
+        "rates_hz": {"policy": 40.0, "pd": 2000.0},
+        "trained": {"epoch": config.get("epoch")},
+    }
+    metadata_path = out_path.with_name("metadata.json")
+    write_json_atomic(metadata_path, metadata)
+    return out_path, metadata_path
+
+
 def export_checkpoint(checkpoint: Path, out_path: Path) -> tuple[Path, Path]:
-    """Load a checkpoint directory and export it (see :func:`export_onnx`)."""
+    """Load a teacher, baseline or student checkpoint directory and export it."""
+    from perceptive_biped.training.checkpoint import load_checkpoint
     from perceptive_biped.training.trainer import load_policy
 
+    if load_checkpoint(Path(checkpoint))["config"].get("kind") == "student":
+        from perceptive_biped.training.distill import load_student
+
+        student, config = load_student(Path(checkpoint))
+        return export_student_onnx(student, config, out_path)
     actor, config = load_policy(Path(checkpoint))
     return export_onnx(actor, config, out_path)
