@@ -186,12 +186,18 @@ class TrainCommand:
 class StudentCommand:
     """Distil the student from a collected dataset (the paper's method)."""
 
-    data: Path
-    """Dataset directory written by `perceptive-biped collect` (with train/ and test/)."""
+    data: Path | None = None
+    """Dataset directory written by `perceptive-biped collect` (with train/ and test/); dataset mode."""
     run_dir: Path = Path("runs/student")
     """Run directory: config, progress.csv, checkpoints/."""
+    mode: str = "dataset"
+    """``dataset`` (the paper's offline distillation) or ``dagger`` (student rollouts, teacher labels)."""
+    teacher: Path | None = None
+    """Teacher checkpoint; dagger mode."""
     config: "StudentTrainConfig" = None  # type: ignore[assignment]
-    """Distillation hyperparameters."""
+    """Dataset-mode hyperparameters."""
+    dagger: "DaggerConfig" = None  # type: ignore[assignment]
+    """DAgger-mode hyperparameters."""
     no_progress: bool = False
     """Disable the progress bar."""
 
@@ -227,10 +233,25 @@ def run_collect(args: CollectArgs) -> dict:
 
 def run_train_student(argv: list[str]):
     """``perceptive-biped train student --data DIR --run-dir DIR [--config.epochs N ...]``."""
-    from perceptive_biped.training.distill import StudentTrainConfig, StudentTrainer
+    from perceptive_biped.training.distill import DaggerConfig, StudentTrainConfig, StudentTrainer, train_dagger
 
-    globals()["StudentTrainConfig"] = StudentTrainConfig
-    command = tyro.cli(StudentCommand, args=argv, prog="perceptive-biped train student", default=StudentCommand(data=Path("data"), config=StudentTrainConfig()))
+    globals()["StudentTrainConfig"], globals()["DaggerConfig"] = StudentTrainConfig, DaggerConfig
+    command = tyro.cli(
+        StudentCommand,
+        args=argv,
+        prog="perceptive-biped train student",
+        default=StudentCommand(config=StudentTrainConfig(), dagger=DaggerConfig()),
+    )
+    if command.mode == "dagger":
+        if command.teacher is None:
+            raise SystemExit("--mode dagger needs --teacher CKPT")
+        rows = train_dagger(command.teacher, command.run_dir, command.dagger, progress=not command.no_progress)
+        print(json.dumps(rows[-1]))
+        return rows
+    if command.mode != "dataset":
+        raise SystemExit(f"--mode must be 'dataset' or 'dagger', got {command.mode!r}")
+    if command.data is None:
+        raise SystemExit("dataset mode needs --data DIR (from perceptive-biped collect)")
     trainer = StudentTrainer(command.config, command.data, command.run_dir)
     rows = trainer.train(progress=not command.no_progress)
     print(json.dumps(rows[-1]))

@@ -65,3 +65,21 @@ def test_collect_and_distill_end_to_end_lowers_both_losses(tmp_path):
         baseline_config = dataclasses.replace(config, policy="baseline")
         baseline = Trainer(baseline_config, tmp_path / "baseline", progress=False).train(total_steps=16)
         collect(baseline, tmp_path / "data2", steps=8, num_envs=2, progress=False)
+
+
+def test_dagger_mode_trains_on_student_rollouts_and_checkpoints(tmp_path):
+    from perceptive_biped.training.distill import DaggerConfig, train_dagger
+
+    config = preset("default", "teacher")
+    config = dataclasses.replace(
+        config,
+        env=dataclasses.replace(config.env, num_envs=2, num_threads=1),
+        ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=1, num_learning_epochs=1),
+    )
+    teacher = Trainer(config, tmp_path / "teacher", progress=False).train(total_steps=16)
+    rows = train_dagger(teacher, tmp_path / "dagger", DaggerConfig(total_steps=240, num_envs=4, tbptt_steps=10), num_threads=1, progress=False)
+    assert len(rows) == 6 and rows[-1]["env_steps"] == 240
+    assert all(np.isfinite(r["loss"]) for r in rows)
+    assert rows[-1]["loss"] < rows[0]["loss"]
+    student, saved = load_student(tmp_path / "dagger" / "checkpoints" / "steps_000000240")
+    assert saved["env_steps"] == 240

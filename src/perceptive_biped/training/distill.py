@@ -25,7 +25,7 @@ from tensordict import TensorDict
 
 from perceptive_biped.env.cassie_env import CassieEnv
 from perceptive_biped.env.config import EnvConfig
-from perceptive_biped.policies.student import StudentPolicy, distillation_loss
+from perceptive_biped.policies.student import StudentPolicy, StudentState, distillation_loss
 from perceptive_biped.terrain.curriculum import TerrainConfig
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
@@ -215,6 +215,81 @@ class StudentTrainer:
                 writer.writerow(row)
             self.save()
         return rows
+
+
+@dataclasses.dataclass(frozen=True)
+class DaggerConfig:
+    """Online distillation (beyond the paper): the student acts, the teacher labels every step.
+
+    Losses are those of the dataset method; gradients flow through ``tbptt_steps`` steps before
+    each optimizer step (truncated backpropagation through time), then the states are detached.
+    """
+
+    total_steps: int = 1_000_000
+    num_envs: int = 32
+    tbptt_steps: int = 32
+    learning_rate: float = 1e-3
+    reconstruction_weight: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if min(self.total_steps, self.num_envs, self.tbptt_steps) < 1:
+            raise ValueError("DaggerConfig: total_steps, num_envs and tbptt_steps must be >= 1")
+
+
+def train_dagger(teacher: Path, run_dir: Path, config: DaggerConfig, num_threads: int = 0, progress: bool = True) -> list[dict]:
+    """Train a student on its own rollouts labelled by the teacher; returns one row per update."""
+    from tqdm import tqdm
+
+    from perceptive_biped.training.trainer import load_policy
+
+    actor, teacher_config = load_policy(Path(teacher))
+    if teacher_config.get("kind") != "teacher":
+        raise ValueError(f"{teacher} is a {teacher_config.get('kind')!r} checkpoint; DAgger needs a teacher")
+    torch.manual_seed(config.seed)
+    env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads))
+    student = StudentPolicy()
+    if hasattr(actor.obs_normalizer, "_mean"):
+        student.set_normalization(actor.obs_normalizer.mean, actor.obs_normalizer.std)
+    optimizer = torch.optim.Adam(student.parameters(), lr=config.learning_rate)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    obs = env.reset()
+    actor.reset()
+    state = student.initial_state(config.num_envs)
+    rows, steps, start = [], 0, time.perf_counter()
+    bar = tqdm(total=config.total_steps, desc="dagger", unit="step", unit_scale=True, disable=not progress)
+    while steps < config.total_steps:
+        outputs, targets, clean, masks = [], [], [], []
+        for _ in range(config.tbptt_steps):
+            with torch.no_grad():
+                label = actor(TensorDict({g: obs[g] for g in ("proprioception", "heights")}, batch_size=[config.num_envs]))
+            out, state = student(obs["proprioception"], obs["noisy_heights"], state)
+            outputs.append(out)
+            targets.append(label)
+            clean.append(obs["heights"])
+            obs, _, dones, _ = env.step(out["actions"].detach())
+            actor.reset(dones.long())
+            state = state.reset(dones)
+            masks.append(torch.ones(config.num_envs))
+        stacked = {k: torch.stack([o[k] for o in outputs]) for k in ("actions", "reconstruction")}
+        losses = distillation_loss(stacked, torch.stack(targets), torch.stack(clean), torch.stack(masks), config.reconstruction_weight)
+        optimizer.zero_grad()
+        losses["loss"].backward()
+        optimizer.step()
+        state = StudentState(*(t.detach() for t in (state.gru1, state.gru2, state.lstm_h, state.lstm_c)))
+        steps += config.tbptt_steps * config.num_envs
+        bar.update(config.tbptt_steps * config.num_envs)
+        rows.append({"env_steps": steps, "wall_s": round(time.perf_counter() - start, 3), **{k: float(v.detach()) for k, v in losses.items()}})
+    bar.close()
+    with open(run_dir / "progress.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    directory = run_dir / "checkpoints" / f"steps_{steps:09d}"
+    ckpt.save_checkpoint(directory, student.state_dict(), {"kind": "student", "epoch": None, "dagger_config": to_dict(config), "env_steps": steps})
+    ckpt.mark_latest(run_dir, directory)
+    return rows
 
 
 def load_student(directory: Path) -> tuple[StudentPolicy, dict]:
