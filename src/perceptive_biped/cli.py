@@ -9,6 +9,8 @@ Subcommands:
     export a checkpoint to ONNX + metadata.json.
     walk-check  flat-ground walking check of a policy (N seeded episodes, 1 m/s forward).
     collect  teacher rollouts for student distillation; `train student` distils from them.
+    evaluate  the paper's experiments (JSON, CSV, figures, report.md).
+    play   render a policy over a terrain to MP4 / filmstrip.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
+from typing import Annotated
 
 import tyro
 
@@ -343,6 +346,77 @@ def run_walk_check(args: WalkCheckArgs) -> dict:
     return result
 
 
+@dataclasses.dataclass
+class EvaluateArgs:
+    """Run the paper's experiments on one or more policies and write JSON, CSV, figures (and a report)."""
+
+    policy: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """Checkpoint directory, or random / zero; repeat --policy for several (default: random)."""
+    experiment: str = "all"
+    """terrain, step, trench, stair_descent, command, denoise or all."""
+    episodes: int = 100
+    """Episodes per condition (exactly this many, one per env)."""
+    seed: int = 0
+    """Seed of terrains and domain randomisation."""
+    out: Path = Path("evaluation")
+    """Output directory."""
+
+
+def run_evaluate(args: EvaluateArgs) -> dict:
+    """Validate everything first, then run the experiments."""
+    from perceptive_biped.evaluation.experiments import EXPERIMENTS, run_experiment, write_outputs
+    from perceptive_biped.evaluation.policies import load_eval_policy
+    from perceptive_biped.evaluation.report import write_report
+
+    if args.experiment not in EXPERIMENTS + ("all",):
+        raise SystemExit(f"unknown experiment {args.experiment!r}; allowed: {EXPERIMENTS + ('all',)}")
+    if args.episodes < 2:
+        raise SystemExit(f"--episodes must be >= 2, got {args.episodes}")
+    policies = [load_eval_policy(spec, seed=args.seed) for spec in (args.policy or ("random",))]  # fails before simulating
+    names = EXPERIMENTS if args.experiment == "all" else (args.experiment,)
+    results = {}
+    for name in names:
+        results[name] = run_experiment(name, policies, args.episodes, args.seed)
+        for path in write_outputs(results[name], args.out):
+            print(path)
+    if args.experiment == "all":
+        print(write_report(results, args.out))
+    return results
+
+
+@dataclasses.dataclass
+class PlayArgs:
+    """Render a policy walking forward at 1 m/s over a terrain (offscreen: MP4 and/or filmstrip)."""
+
+    policy: str = "zero"
+    """Checkpoint directory, or random / zero."""
+    terrain: str = "flat"
+    """A training terrain (difficulty 1) or step / trench / stair_descent."""
+    video: Path | None = None
+    """MP4 to write."""
+    filmstrip: Path | None = None
+    """PNG with a row of six frames."""
+    steps: int = 300
+    """Policy steps (40 Hz)."""
+    show_heights: bool = False
+    """Draw the height samples (coloured by their noise for a student)."""
+    size: float | None = None
+    """Benchmark terrain size [m]: step height, trench width or stair rise."""
+    seed: int = 0
+    """Seed of the terrain."""
+
+
+def run_play(args: PlayArgs) -> dict:
+    """Render and print a summary."""
+    from perceptive_biped.evaluation.play import play
+
+    if args.video is None and args.filmstrip is None:
+        raise SystemExit("give --video out.mp4 and/or --filmstrip out.png (the interactive viewer is not implemented yet)")
+    result = play(args.policy, args.terrain, args.video, args.filmstrip, args.steps, args.show_heights, args.seed, args.size)
+    print(json.dumps(result))
+    return result
+
+
 def main() -> None:
     """Console entry point."""
     import sys
@@ -351,11 +425,16 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs},
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "play": PlayArgs},
         prog="perceptive-biped",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check, CollectArgs: run_collect}
-    handlers[type(args)](args)
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, PlayArgs: run_play}
+    from perceptive_biped.training.checkpoint import CheckpointError
+
+    try:
+        handlers[type(args)](args)
+    except (CheckpointError, FileNotFoundError, FileExistsError, ValueError) as err:
+        raise SystemExit(f"error: {err}") from None
 
 
 if __name__ == "__main__":

@@ -5,17 +5,13 @@ import torch
 
 from perceptive_biped.env import CassieEnv
 from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
+from perceptive_biped.evaluation.policies import load_eval_policy
 from perceptive_biped.terrain.benchmark import step_terrain
 
 
-class StandStill(torch.nn.Module):
-    """Zero actions: hold the neutral targets (the robot sinks and falls within ~2 s)."""
-
-    def forward(self, obs):
-        return torch.zeros(obs.batch_size[0], 10)
-
-    def reset(self):
-        pass
+def StandStill():
+    """Zero actions: hold the neutral targets."""
+    return load_eval_policy("zero")
 
 
 def test_every_env_runs_exactly_one_episode_and_metrics_are_masked_after_it():

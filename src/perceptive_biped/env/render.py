@@ -31,8 +31,9 @@ class EnvRenderer:
         self._hfield_version: np.ndarray | None = None
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
 
-    def render(self) -> np.ndarray:
-        """The current frame of the tracked env."""
+    def render(self, markers: tuple[np.ndarray, np.ndarray] | None = None, marker_radius_m: float = 0.012) -> np.ndarray:
+        """The current frame of the tracked env, optionally with sphere ``markers``
+        (positions (K, 3) [m, world], colours (K, 4) RGBA)."""
         physics, i = self.env.physics, self.env_index
         terrain = physics.models[i].hfield_data
         if self._hfield_version is None or not np.array_equal(self._hfield_version, terrain):
@@ -44,6 +45,14 @@ class EnvRenderer:
         self.data.qvel[:] = physics.qvel[i]
         mujoco.mj_forward(self.model, self.data)
         self.renderer.update_scene(self.data, camera=self.camera)
+        if markers is not None:
+            scene = self.renderer.scene
+            size, frame = np.array([marker_radius_m, 0.0, 0.0]), np.eye(3).ravel()
+            for position, rgba in zip(*markers):
+                if scene.ngeom >= scene.maxgeom:
+                    break
+                mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size, np.asarray(position, float), frame, np.asarray(rgba, np.float32))
+                scene.ngeom += 1
         return self.renderer.render()
 
     def close(self) -> None:

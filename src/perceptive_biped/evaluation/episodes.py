@@ -39,6 +39,7 @@ class EpisodeResults:
     mean_speed: np.ndarray
     mean_abs_torque: np.ndarray
     length_steps: np.ndarray
+    trace: dict[str, np.ndarray] | None = None
 
     def summary(self) -> dict[str, float]:
         """Means and standard errors of the mean."""
@@ -85,46 +86,64 @@ def evaluation_env_config(
 
 
 def run_episodes(
-    actor: torch.nn.Module,
+    policy,
     env: CassieEnv,
     heights_m: np.ndarray | None = None,
     far_edge_x_m: float | None = None,
+    command_profile: np.ndarray | None = None,
+    record: bool = False,
 ) -> EpisodeResults:
-    """Run one episode in every env of ``env`` with ``actor`` acting deterministically.
+    """Run one episode in every env of ``env`` with ``policy`` (an :class:`EvalPolicy`).
 
-    ``heights_m`` (rows, cols) is written into every env's field first (None keeps the fields).
+    ``heights_m`` is one field (rows, cols) for every env or one per env (N, rows, cols); None keeps
+    the fields. ``command_profile`` (T, 3) sets every env's command at each step. With ``record``,
+    the result carries ``trace``: commanded and actual (world v_x, v_y, body ω_z) velocities per
+    step, (T, N, 3) each, and the alive mask (T, N).
     """
     n = env.num_envs
     if heights_m is not None:
-        env.set_terrain(np.arange(n), np.repeat(np.asarray(heights_m)[None], n, axis=0))
+        heights = np.asarray(heights_m)
+        env.set_terrain(np.arange(n), heights if heights.ndim == 3 else np.repeat(heights[None], n, axis=0))
     obs = env.reset()
-    actor.reset()
+    policy.reset(n)
     alive = torch.ones(n, dtype=torch.bool)
     failed = torch.zeros(n, dtype=torch.bool)
     speed_sum = torch.zeros(n)
     torque_sum = torch.zeros(n)
     steps = torch.zeros(n)
-    with torch.inference_mode():
-        for _ in range(env.max_episode_length):
-            actions = actor(obs)
-            obs, _, dones, extras = env.step(actions)
-            speed_sum += torch.where(alive, env.state.base_lin_vel_world[:, 0], 0.0)
-            torque_sum += torch.where(alive, env.state.torque.abs().mean(-1), 0.0)
-            steps += alive.float()
-            failed |= alive & extras["terminated"]
-            alive &= ~dones
-            if not alive.any():
-                break
+    trace = {"commanded": [], "actual": [], "alive": []}
+    for t in range(env.max_episode_length):
+        if command_profile is not None:
+            env.commands[:] = torch.as_tensor(command_profile[t], dtype=torch.float32)
+            obs = env.get_observations()  # the policy sees the new command
+        commanded = env.commands.clone()
+        actions = policy.act(obs)
+        obs, _, dones, extras = env.step(actions)
+        if record:
+            actual = torch.stack([env.state.base_lin_vel_world[:, 0], env.state.base_lin_vel_world[:, 1], env.state.base_ang_vel[:, 2]], -1)
+            trace["commanded"].append(commanded.numpy())
+            trace["actual"].append(actual.numpy())
+            trace["alive"].append(alive.numpy().copy())
+        speed_sum += torch.where(alive, env.state.base_lin_vel_world[:, 0], 0.0)
+        torque_sum += torch.where(alive, env.state.torque.abs().mean(-1), 0.0)
+        steps += alive.float()
+        failed |= alive & extras["terminated"]
+        alive &= ~dones
+        if not alive.any() and not record:
+            break
     passed = None
     if far_edge_x_m is not None:
         passed = (~failed & (env.state.base_pos[:, 0] > far_edge_x_m)).numpy()
-    return EpisodeResults(
+    results = EpisodeResults(
         success=(~failed).numpy(),
         passed=passed,
         mean_speed=(speed_sum / steps.clamp(min=1)).numpy(),
         mean_abs_torque=(torque_sum / steps.clamp(min=1)).numpy(),
         length_steps=steps.numpy(),
     )
+    if record:
+        results.trace = {k: np.stack(v) for k, v in trace.items()}
+    return results
 
 
 def flat_walk_check(checkpoint: Path, episodes: int = 50, seed: int = 0, min_speed_m_s: float = 0.7) -> dict:
@@ -133,16 +152,17 @@ def flat_walk_check(checkpoint: Path, episodes: int = 50, seed: int = 0, min_spe
     Episodes differ by their domain randomisation (masses, damping, friction drawn from ``seed``).
     An episode counts as walking when it does not fall and averages ≥ ``min_speed_m_s`` forward.
     """
-    from perceptive_biped.training.trainer import load_policy
+    from perceptive_biped.evaluation.policies import load_eval_policy
+    from perceptive_biped.training.checkpoint import load_checkpoint
 
-    actor, config = load_policy(Path(checkpoint))
-    groups = tuple(config["obs_groups"]["actor"])
-    env = CassieEnv(evaluation_env_config(episodes, seed, groups, randomize=True), auto_reset=False)
-    results = run_episodes(actor, env)
+    policy = load_eval_policy(checkpoint)
+    env = CassieEnv(evaluation_env_config(episodes, seed, policy.groups, randomize=True), auto_reset=False)
+    results = run_episodes(policy, env)
+    config = load_checkpoint(Path(checkpoint))["config"]
     walking = results.success & (results.mean_speed >= min_speed_m_s)
     return {
         "checkpoint": str(checkpoint),
-        "env_steps_trained": config["env_steps"],
+        "env_steps_trained": config.get("env_steps"),
         "walking_fraction": float(walking.mean()),
         "min_speed_m_s": min_speed_m_s,
         **results.summary(),

@@ -1,0 +1,154 @@
+"""The paper's experiments: terrain, step, trench, stair descent, command following, denoising.
+
+Each experiment runs exactly N episodes per condition (one per env, in parallel), forward at
+1 m/s unless stated, at 2 kHz physics; episodes differ by their domain randomisation (seeded), and
+students see the nominal noise mode. Results are rows with ``policy``, ``condition``, ``episodes``,
+``success_rate``/``success_sem``, ``pass_rate``/``pass_sem`` (None where there is no obstacle),
+``mean_speed``/``speed_sem`` [m/s] and ``mean_abs_torque``/``torque_sem`` [N·m].
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from perceptive_biped.env.cassie_env import CassieEnv
+from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
+from perceptive_biped.evaluation.policies import EvalPolicy
+from perceptive_biped.sensing.noise import NOISE_MODES, HeightNoiseConfig
+from perceptive_biped.terrain.benchmark import stair_descent_terrain, step_terrain, trench_terrain
+from perceptive_biped.terrain.generators import generate_terrain
+
+EXPERIMENTS = ("terrain", "step", "trench", "stair_descent", "command", "denoise")
+TERRAINS = ("hills", "edges", "quantized_hills", "squares", "stairs", "flat")
+STEP_HEIGHTS_M = tuple(round(0.05 * k, 2) for k in range(1, 11))
+TRENCH_WIDTHS_M = tuple(round(0.05 * k, 2) for k in range(1, 11))
+STAIR_RISES_M = tuple(round(0.06 + 0.02 * k, 2) for k in range(8))
+COMMAND_AXES = ("v_x", "v_y", "omega_z")
+
+
+def command_profile(axis: str, steps: int = 300) -> np.ndarray:
+    """The paper's profiles (T, 3): v_x and v_y +1 for steps 50–179 and −1 for 180–249;
+    ω_z +1 for 50–149 and −1 for 150–249; zero otherwise."""
+    profile = np.zeros((steps, 3))
+    column = COMMAND_AXES.index(axis)
+    if axis == "omega_z":
+        profile[50:150, column], profile[150:250, column] = 1.0, -1.0
+    else:
+        profile[50:180, column], profile[180:250, column] = 1.0, -1.0
+    return profile
+
+
+def _env_for(policy: EvalPolicy, episodes: int, seed: int, mode: str = "nominal", extra_groups: tuple[str, ...] = ()) -> CassieEnv:
+    groups = tuple(dict.fromkeys(policy.groups + ("proprioception",) + extra_groups))
+    config = evaluation_env_config(episodes, seed, groups, randomize=True)
+    if "noisy_heights" in groups:
+        config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))
+    return CassieEnv(config, auto_reset=False)
+
+
+def _row(policy: EvalPolicy, condition, results) -> dict:
+    summary = results.summary()
+    return {"policy": policy.name, "kind": policy.kind, "condition": condition, "pass_rate": None, "pass_sem": None, **summary}
+
+
+def run_experiment(name: str, policies: list[EvalPolicy], episodes: int = 100, seed: int = 0) -> dict:
+    """Run experiment ``name`` for every policy; returns ``{"results": rows, ...}``."""
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; allowed: {EXPERIMENTS + ('all',)}")
+    if episodes < 2:
+        raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
+    start = time.perf_counter()
+    rows, extra = [], {}
+    for policy in policies:
+        if name == "denoise":
+            if policy.kind != "student":
+                continue
+            extra.setdefault("denoise", {})[policy.name] = _denoise(policy, episodes, seed)
+            continue
+        env = _env_for(policy, episodes, seed)
+        field = env.config.model.height_field
+        if name == "terrain":
+            for terrain in TERRAINS:
+                heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, 1.0) for i in range(episodes)])
+                rows.append(_row(policy, terrain, run_episodes(policy, env, heights)))
+        elif name in ("step", "trench", "stair_descent"):
+            build, values = {"step": (step_terrain, STEP_HEIGHTS_M), "trench": (trench_terrain, TRENCH_WIDTHS_M), "stair_descent": (stair_descent_terrain, STAIR_RISES_M)}[name]
+            for value in values:
+                obstacle = build(value, field)
+                rows.append(_row(policy, value, run_episodes(policy, env, obstacle.heights, obstacle.far_edge_x_m)))
+        elif name == "command":
+            heights = np.stack([generate_terrain("squares", np.random.default_rng([seed, i]), field, 1.0) for i in range(episodes)])
+            for axis in COMMAND_AXES:
+                results = run_episodes(policy, env, heights, command_profile=command_profile(axis, env.max_episode_length), record=True)
+                trace = results.trace
+                column = COMMAND_AXES.index(axis)
+                alive = trace["alive"]
+                actual = np.where(alive, trace["actual"][..., column], np.nan)
+                row = _row(policy, axis, results)
+                row["time_s"] = (np.arange(len(alive)) * env.policy_dt_s).tolist()
+                row["commanded"] = trace["commanded"][:, 0, column].tolist()
+                with warnings.catch_warnings():  # steps after every episode ended have no data
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    mean, std = np.nanmean(actual, axis=1), np.nanstd(actual, axis=1)
+                row["actual_mean"] = [None if np.isnan(v) else float(v) for v in mean]
+                row["actual_std"] = [None if np.isnan(v) else float(v) for v in std]
+                rows.append(row)
+    return {"experiment": name, "episodes": episodes, "seed": seed, "wall_s": round(time.perf_counter() - start, 1), "results": rows, **extra}
+
+
+def _denoise(policy: EvalPolicy, episodes: int, seed: int) -> dict:
+    """Noisy vs reconstructed vs clean heights along a stair descent, and the error per noise mode."""
+    out = {"error_per_mode_m": {}}
+    for mode in NOISE_MODES:
+        env = _env_for(policy, episodes, seed, mode, extra_groups=("heights",))
+        terrain = stair_descent_terrain(0.12, env.config.model.height_field)
+        env.set_terrain(np.arange(episodes), np.repeat(terrain.heights[None], episodes, 0))
+        obs = env.reset()
+        policy.reset(episodes)
+        errors, series = [], {"noisy": [], "reconstruction": [], "clean": []}
+        alive = np.ones(episodes, bool)
+        for _ in range(env.max_episode_length):
+            actions = policy.act(obs)
+            reconstruction = policy.last_outputs["reconstruction"].numpy()
+            clean = obs["heights"].numpy()
+            errors.append(np.sqrt(((reconstruction - clean) ** 2).mean(-1))[alive])
+            if mode == "nominal":
+                point = 2  # the left foot's inner-ring sample straight ahead
+                series["noisy"].append(float(obs["noisy_heights"][0, point]))
+                series["reconstruction"].append(float(reconstruction[0, point]))
+                series["clean"].append(float(clean[0, point]))
+            obs, _, dones, _ = env.step(actions)
+            alive &= ~dones.numpy()
+            if not alive.any():
+                break
+        out["error_per_mode_m"][mode] = float(np.concatenate(errors).mean())
+        if mode == "nominal":
+            out["trace_left_foot_forward_point"] = series
+    return out
+
+
+def write_outputs(result: dict, out_dir: Path) -> list[Path]:
+    """Write ``<experiment>.json``, ``.csv`` and figures (PNG and SVG); returns the paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    name = result["experiment"]
+    paths = [out_dir / f"{name}.json"]
+    paths[0].write_text(json.dumps(result, indent=2))
+    scalar_keys = ["policy", "kind", "condition", "episodes", "success_rate", "success_sem", "pass_rate", "pass_sem", "mean_speed", "speed_sem", "mean_abs_torque", "torque_sem", "mean_length_steps"]
+    csv_path = out_dir / f"{name}.csv"
+    with open(csv_path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=scalar_keys, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(result["results"])
+    paths.append(csv_path)
+    from perceptive_biped.evaluation.figures import plot_experiment
+
+    paths += plot_experiment(result, out_dir)
+    return paths

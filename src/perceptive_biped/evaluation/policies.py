@@ -1,0 +1,75 @@
+"""One interface over teacher, baseline, student, random and zero policies for evaluation and play."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from perceptive_biped.training import checkpoint as ckpt
+
+BUILTIN = ("random", "zero")
+
+
+class EvalPolicy:
+    """Deterministic actions for a batch of envs with per-env recurrent state.
+
+    Attributes:
+        name: the directory name of a checkpoint, or ``random`` / ``zero``.
+        kind: ``teacher``, ``baseline``, ``student``, ``random`` or ``zero``.
+        groups: observation groups it needs from the env.
+    """
+
+    def __init__(self, name: str, kind: str, groups: tuple[str, ...], model: torch.nn.Module | None = None, seed: int = 0):
+        self.name, self.kind, self.groups, self.model = name, kind, groups, model
+        self._state = None
+        self._generator = torch.Generator().manual_seed(seed)
+        self.last_outputs: dict[str, torch.Tensor] = {}
+
+    def reset(self, num_envs: int) -> None:
+        """Fresh recurrent state for ``num_envs`` envs."""
+        if self.kind in ("teacher", "baseline"):
+            self.model.reset()
+        elif self.kind == "student":
+            self._state = self.model.initial_state(num_envs)
+
+    def reset_done(self, dones: torch.Tensor) -> None:
+        """Zero the recurrent state of finished envs only."""
+        if self.kind in ("teacher", "baseline"):
+            self.model.reset(dones.long())
+        elif self.kind == "student" and self._state is not None:
+            self._state = self._state.reset(dones)
+
+    @torch.inference_mode()
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        """Actions (N, 10) for observations of every env."""
+        n = obs.batch_size[0]
+        if self.kind == "zero":
+            return torch.zeros(n, 10)
+        if self.kind == "random":
+            return torch.randn(n, 10, generator=self._generator) * 0.3
+        if self.kind == "student":
+            outputs, self._state = self.model(obs["proprioception"], obs["noisy_heights"], self._state)
+            self.last_outputs = outputs
+            return outputs["actions"]
+        return self.model(obs)
+
+
+def load_eval_policy(spec: str | Path, seed: int = 0) -> EvalPolicy:
+    """``random``, ``zero`` or a checkpoint directory → :class:`EvalPolicy` (clear errors otherwise)."""
+    if str(spec) in BUILTIN:
+        return EvalPolicy(str(spec), str(spec), ("proprioception",), seed=seed)
+    path = Path(spec)
+    if not path.is_dir():
+        raise ckpt.CheckpointError(f"policy {spec!r} is neither {BUILTIN} nor a checkpoint directory")
+    kind = ckpt.load_checkpoint(path)["config"].get("kind")
+    if kind == "student":
+        from perceptive_biped.training.distill import load_student
+
+        student, _ = load_student(path)
+        return EvalPolicy(path.name, "student", ("proprioception", "noisy_heights"), student)
+    from perceptive_biped.training.trainer import load_policy
+
+    actor, config = load_policy(path)
+    return EvalPolicy(path.name, config["kind"], tuple(config["obs_groups"]["actor"]), actor)

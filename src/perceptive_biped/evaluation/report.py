@@ -1,0 +1,54 @@
+"""``report.md``: our figures and tables next to the paper's reported results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+PAPER_RESULTS = {
+    "terrain": "Near-perfect success on every terrain but stairs for the exteroceptive policy; the baseline is near 100 % on hills and flat and worse on quantized hills, edges and squares, and worst on stairs. The exteroceptive policy is faster everywhere but on stairs.",
+    "step": "The exteroceptive policy reliably steps up to 30 cm; the baseline starts to fail at 20 cm.",
+    "trench": "The proprioceptive baseline outperformed the exteroceptive policy, which stepped into the trench (it never saw gaps in training).",
+    "stair_descent": "The exteroceptive policy descends 10-step stairs (35 cm run) up to 16 cm rises at near 100 %; the baseline starts failing at 12 cm.",
+    "command": "Both policies follow x commands accurately with a delay; y speed stays below the command; yaw rate is followed accurately.",
+    "denoise": "The student's reconstruction follows the clean heights through noise (qualitative figure).",
+}
+
+
+def _fmt(value, sem=None) -> str:
+    if value is None:
+        return "–"
+    text = f"{value:.2f}"
+    return f"{text} ± {sem:.2f}" if sem is not None else text
+
+
+def write_report(results: dict[str, dict], out_dir: Path) -> Path:
+    """Assemble ``out_dir/report.md`` from experiment results (as written by ``write_outputs``)."""
+    lines = ["# Evaluation report", ""]
+    lines.append("Success = no fall in the 300-step episode (the paper's metric); pass = success and the pelvis ended beyond the obstacle's far edge. Values are means ± standard errors over exactly N episodes per condition, each with its own domain randomisation; students see nominal noise.")
+    lines.append("")
+    for name, result in results.items():
+        lines += [f"## {name}", "", f"*Paper:* {PAPER_RESULTS.get(name, '')}", ""]
+        lines.append(f"Episodes per condition: {result['episodes']}; wall time {result['wall_s']} s.")
+        lines.append("")
+        for figure in (f"{name}.png",):
+            if (Path(out_dir) / figure).exists():
+                lines += [f"![{name}]({figure})", ""]
+        rows = result["results"]
+        if rows and name != "command":
+            lines.append("| policy | condition | success | pass | speed [m/s] | mean abs torque [N·m] |")
+            lines.append("|---|---|---|---|---|---|")
+            for r in rows:
+                lines.append(
+                    f"| {r['policy']} | {r['condition']} | {_fmt(r['success_rate'], r['success_sem'])} | {_fmt(r['pass_rate'], r['pass_sem'])} | "
+                    f"{_fmt(r['mean_speed'], r['speed_sem'])} | {_fmt(r['mean_abs_torque'], r['torque_sem'])} |"
+                )
+            lines.append("")
+        if name == "denoise" and result.get("denoise"):
+            lines.append("| policy | " + " | ".join(f"RMS error, {m} [m]" for m in next(iter(result["denoise"].values()))["error_per_mode_m"]) + " |")
+            lines.append("|---|" + "---|" * len(next(iter(result["denoise"].values()))["error_per_mode_m"]))
+            for policy, data in result["denoise"].items():
+                lines.append(f"| {policy} | " + " | ".join(f"{v:.3f}" for v in data["error_per_mode_m"].values()) + " |")
+            lines.append("")
+    path = Path(out_dir) / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

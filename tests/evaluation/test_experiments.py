@@ -1,0 +1,76 @@
+"""Experiments, figures, report, play and their errors."""
+
+import json
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from perceptive_biped.evaluation.episodes import EpisodeResults
+from perceptive_biped.evaluation.experiments import command_profile, run_experiment, write_outputs
+from perceptive_biped.evaluation.play import play
+from perceptive_biped.evaluation.policies import load_eval_policy
+from perceptive_biped.evaluation.report import write_report
+from perceptive_biped.training.checkpoint import CheckpointError
+
+
+def test_summary_means_and_standard_errors_match_hand_computation():
+    results = EpisodeResults(
+        success=np.array([True, False, True, True]),
+        passed=np.array([True, False, False, True]),
+        mean_speed=np.array([1.0, 0.2, 0.6, 0.8]),
+        mean_abs_torque=np.array([10.0, 20.0, 30.0, 40.0]),
+        length_steps=np.array([300, 50, 300, 300]),
+    )
+    summary = results.summary()
+    assert summary["success_rate"] == 0.75 and summary["pass_rate"] == 0.5
+    assert summary["success_sem"] == pytest.approx(np.std([1, 0, 1, 1], ddof=1) / 2)
+    assert summary["speed_sem"] == pytest.approx(np.std([1.0, 0.2, 0.6, 0.8], ddof=1) / 2)
+    assert summary["mean_abs_torque"] == 25.0 and summary["torque_sem"] == pytest.approx(np.std([10, 20, 30, 40], ddof=1) / 2)
+
+
+def test_command_profiles_follow_the_paper():
+    vx, wz = command_profile("v_x"), command_profile("omega_z")
+    assert vx[49, 0] == 0 and vx[50, 0] == 1 and vx[179, 0] == 1 and vx[180, 0] == -1 and vx[250, 0] == 0
+    assert wz[149, 2] == 1 and wz[150, 2] == -1 and wz[249, 2] == -1 and wz[250, 2] == 0 and not vx[:, 1:].any()
+
+
+def test_experiments_write_rows_figures_and_report(tmp_path):
+    policies = [load_eval_policy("zero"), load_eval_policy("random")]
+    results = {}
+    for name in ("step", "command"):
+        results[name] = run_experiment(name, policies, episodes=2)
+        paths = write_outputs(results[name], tmp_path)
+        assert all(p.stat().st_size > 0 for p in paths) and {p.suffix for p in paths} == {".json", ".csv", ".png", ".svg"}
+    rows = json.loads((tmp_path / "step.json").read_text())["results"]
+    assert len(rows) == 2 * 10 and {r["policy"] for r in rows} == {"zero", "random"}
+    for row in rows:
+        assert row["episodes"] == 2 and isinstance(row["condition"], float)
+        for key in ("success_rate", "success_sem", "pass_rate", "pass_sem", "mean_speed", "speed_sem", "mean_abs_torque", "torque_sem"):
+            assert key in row
+    command = json.loads((tmp_path / "command.json").read_text())["results"][0]
+    assert len(command["commanded"]) == len(command["actual_mean"]) == 300
+    report = write_report(results, tmp_path)
+    text = report.read_text()
+    assert "![step](step.png)" in text and "30 cm" in text
+
+
+def test_bad_inputs_fail_before_simulating(tmp_path):
+    with pytest.raises(ValueError, match="unknown experiment"):
+        run_experiment("jump", [load_eval_policy("zero")])
+    with pytest.raises(CheckpointError, match="neither"):
+        load_eval_policy(tmp_path / "missing")
+    with pytest.raises(ValueError, match="unknown terrain"):
+        play("zero", terrain="lava", video=tmp_path / "x.mp4")
+
+
+def test_play_writes_a_video_with_the_expected_frames_and_a_filmstrip(tmp_path):
+    try:
+        result = play("zero", "step", tmp_path / "walk.mp4", tmp_path / "strip.png", steps=12, show_heights=True)
+    except Exception as err:  # no OpenGL backend
+        pytest.skip(f"offscreen rendering unavailable: {err}")
+    assert result["frames"] == 12
+    reader = imageio.get_reader(tmp_path / "walk.mp4")
+    assert sum(1 for _ in reader) == 12
+    strip = imageio.imread(tmp_path / "strip.png")
+    assert strip.shape == (480, 6 * 640, 3)
