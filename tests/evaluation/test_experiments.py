@@ -74,3 +74,20 @@ def test_play_writes_a_video_with_the_expected_frames_and_a_filmstrip(tmp_path):
     assert sum(1 for _ in reader) == 12
     strip = imageio.imread(tmp_path / "strip.png")
     assert strip.shape == (480, 6 * 640, 3)
+
+
+def test_denoise_runs_for_a_student_and_reports_error_per_mode(tmp_path):
+    from perceptive_biped.policies.student import StudentPolicy
+    from perceptive_biped.training.checkpoint import save_checkpoint
+
+    directory = save_checkpoint(tmp_path / "student", StudentPolicy().state_dict(), {"kind": "student", "epoch": 0})
+    student = load_eval_policy(directory)
+    assert student.kind == "student" and "noisy_heights" in student.groups
+    result = run_experiment("denoise", [student, load_eval_policy("zero")], episodes=2)
+    data = result["denoise"]["student"]
+    assert set(data["error_per_mode_m"]) == {"nominal", "offset", "noisy"}
+    assert all(v > 0 for v in data["error_per_mode_m"].values())
+    trace = data["trace_left_foot_forward_point"]
+    assert len(trace["noisy"]) == len(trace["clean"]) > 0
+    paths = write_outputs(result, tmp_path / "out")
+    assert any(p.name == "denoise.png" for p in paths)
