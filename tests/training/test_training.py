@@ -146,3 +146,13 @@ def test_two_process_gloo_run_keeps_weights_synchronised(tmp_path):
     assert report["world_size"] == 2 and report["synchronised"]
     actor, config = load_policy(ckpt.latest_checkpoint(tmp_path))
     assert config["env_steps"] == 96 and config["iteration"] == 3  # 2 processes x 2 envs x 8 steps per iteration
+
+
+def test_periodic_evaluation_keeps_the_best_checkpoint(tmp_path):
+    config = dataclasses.replace(tiny(), eval_every_steps=32, eval_episodes=2)
+    trainer = Trainer(config, tmp_path, progress=False)
+    trainer.train(total_steps=2 * trainer.steps_per_iteration)
+    report = json.loads((tmp_path / "eval_latest.json").read_text())
+    assert set(report) >= {"flat", "step_0.20", "stair_descent_0.12", "score", "best_score"}
+    assert (tmp_path / "checkpoints" / "best" / "policy.safetensors").is_file()
+    assert ckpt.latest_checkpoint(tmp_path).name == "iter_000002"  # best does not move latest

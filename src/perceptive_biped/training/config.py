@@ -98,6 +98,10 @@ class TrainConfig:
             (MLP on proprioception, privileged and heights).
         checkpoint_minutes: wall-clock interval between checkpoints.
         log_every: iterations between TensorBoard/CSV rows.
+        eval_every_steps: run a short benchmark (flat walk, 20 cm step, 12 cm stair descent; pass
+            rates at 2 kHz) every this many env steps and keep the best-scoring checkpoint as
+            ``checkpoints/best``; 0 disables it (the paper evaluated every 5 M steps from 40 M).
+        eval_episodes: episodes per benchmark condition.
         torch_threads: intra-op threads of the PPO update (0 = torch's default). On a machine
             shared with another training process keep the total at or below the core count:
             oversubscribed OpenMP threads spin and slow updates by up to ~100×.
@@ -116,6 +120,8 @@ class TrainConfig:
     checkpoint_minutes: float = 10.0
     log_every: int = 1
     torch_threads: int = 0
+    eval_every_steps: float = 0.0
+    eval_episodes: int = 16
 
     def __post_init__(self) -> None:
         if self.policy not in POLICY_KINDS:
@@ -124,6 +130,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.critic must be one of {CRITIC_KINDS}, got {self.critic!r}")
         if not self.checkpoint_minutes > 0:
             raise ValueError(f"TrainConfig.checkpoint_minutes must be > 0, got {self.checkpoint_minutes}")
+        if self.eval_every_steps < 0 or self.eval_episodes < 2:
+            raise ValueError(f"TrainConfig: eval_every_steps must be >= 0 and eval_episodes >= 2, got {self.eval_every_steps}, {self.eval_episodes}")
         if self.torch_threads < 0:
             raise ValueError(f"TrainConfig.torch_threads must be >= 0, got {self.torch_threads}")
         if self.log_every < 1:

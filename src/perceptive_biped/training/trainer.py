@@ -160,6 +160,7 @@ class Trainer:
         self.iteration = 0
         self.env_steps = 0
         self.wall_s = 0.0
+        self.best_score = -1.0
         self.steps_per_iteration = ppo.num_steps_per_env * self.env.num_envs * self.world
         if resume_from is not None:
             self._restore(resume_from)
@@ -188,8 +189,8 @@ class Trainer:
             "train_config": to_dict(self.config),
         }
 
-    def save(self, name: str | None = None) -> Path:
-        """Write a checkpoint (rank 0 only) and point ``latest`` at it."""
+    def save(self, name: str | None = None, mark_latest: bool = True) -> Path:
+        """Write a checkpoint (rank 0 only) and, unless told otherwise, point ``latest`` at it."""
         directory = self.run_dir / "checkpoints" / (name or f"iter_{self.iteration:06d}")
         if self.rank != 0:
             return directory
@@ -209,11 +210,33 @@ class Trainer:
                 "curriculum": env.curriculum.state_dict(),
                 "numpy_rng": env.rng.bit_generator.state,
                 "diverged_total": env.diverged_total,
+                "best_score": self.best_score,
             },
         }
         ckpt.save_checkpoint(directory, self.alg.actor.state_dict(), self.policy_config(), training_state)
-        ckpt.mark_latest(self.run_dir, directory)
+        if mark_latest:
+            ckpt.mark_latest(self.run_dir, directory)
         return directory
+
+    def evaluate_now(self) -> dict[str, float]:
+        """Pass rates of the current actor on flat ground, a 20 cm step and a 12 cm stair descent."""
+        from perceptive_biped.env.cassie_env import CassieEnv
+        from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
+        from perceptive_biped.evaluation.policies import EvalPolicy
+        from perceptive_biped.terrain.benchmark import stair_descent_terrain, step_terrain
+
+        # a fresh copy (the live actor carries rollout hidden states, which cannot be deep-copied)
+        actor = build_actor(actor_spec(self.config), self.obs_groups, {g: GROUP_DIMS[g] for g in self.obs_groups["actor"]})
+        actor.load_state_dict(self.alg.actor.state_dict())
+        actor.eval()
+        policy = EvalPolicy("current", self.config.policy, tuple(self.config.actor_groups), actor)
+        env = CassieEnv(evaluation_env_config(self.config.eval_episodes, self.config.seed, tuple(self.config.actor_groups), randomize=True), auto_reset=False)
+        field = env.config.model.height_field
+        scores = {"flat": float(run_episodes(policy, env, np.zeros((field.num_vertices,) * 2)).success.mean())}
+        for name, terrain in (("step_0.20", step_terrain(0.2, field)), ("stair_descent_0.12", stair_descent_terrain(0.12, field))):
+            scores[name] = float(run_episodes(policy, env, terrain.heights, terrain.far_edge_x_m).passed.mean())
+        scores["score"] = float(np.mean(list(scores.values())))
+        return scores
 
     def _restore(self, directory: Path) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
@@ -232,6 +255,7 @@ class Trainer:
         env.curriculum.load_state_dict(state["curriculum"])
         env.rng.bit_generator.state = state["numpy_rng"]
         env.diverged_total = state["diverged_total"]
+        self.best_score = state.get("best_score", -1.0)
         torch.set_rng_state(data["rng_tensors"]["torch"])
         if env.height_noise is not None and "noise" in data["rng_tensors"]:
             env.height_noise.generator.set_state(data["rng_tensors"]["noise"])
@@ -300,6 +324,8 @@ class Trainer:
         self.alg.train_mode()
         last_save = time.monotonic()
         last_checkpoint = None
+        eval_every = self.config.eval_every_steps
+        next_eval = (self.env_steps // eval_every + 1) * eval_every if eval_every else None
         episode_logs: dict[str, list[float]] = {}
         returns_window: list[float] = []
         lengths_window: list[float] = []
@@ -353,6 +379,15 @@ class Trainer:
                         diff=f"{difficulty:.2f}",
                         refresh=False,
                     )
+                if next_eval is not None and self.env_steps >= next_eval and self.rank == 0:
+                    next_eval += eval_every
+                    scores = self.evaluate_now()
+                    for key, value in scores.items():
+                        self._writer.add_scalar(f"Eval/{key}", value, self.env_steps)
+                    if scores["score"] > self.best_score:
+                        self.best_score = scores["score"]
+                        self.save("best", mark_latest=False)
+                    ckpt.write_json_atomic(self.run_dir / "eval_latest.json", {"env_steps": self.env_steps, **scores, "best_score": self.best_score})
                 bar.update(min(self.steps_per_iteration, total - bar.n))
                 if time.monotonic() - last_save >= 60 * self.config.checkpoint_minutes:
                     last_checkpoint = self.save()
