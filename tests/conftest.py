@@ -14,3 +14,26 @@ if not os.environ.get("DISPLAY"):
 # two processes each spinning two OpenMP threads on a 2-core machine slow PPO updates ~100x:
 # tests (and the benchmark scripts they start) use one torch thread
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def tiny_teacher(tmp_path):
+    """A teacher checkpoint trained for one tiny iteration (random-ish weights, real format)."""
+    import dataclasses
+
+    from perceptive_biped.training.config import preset
+    from perceptive_biped.training.trainer import Trainer
+
+    def make(policy: str = "teacher", name: str = "teacher"):
+        config = preset("default", policy)
+        config = dataclasses.replace(
+            config,
+            env=dataclasses.replace(config.env, num_envs=2, num_threads=1),
+            ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=1, num_learning_epochs=1),
+        )
+        return Trainer(config, tmp_path / name, progress=False).train(total_steps=16)
+
+    return make

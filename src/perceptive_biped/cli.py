@@ -19,9 +19,13 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import tyro
+
+if TYPE_CHECKING:  # imported lazily at run time (tyro resolves them from this module's globals)
+    from perceptive_biped.training.config import TrainConfig
+    from perceptive_biped.training.distill import DaggerConfig, StudentTrainConfig
 
 
 @dataclasses.dataclass

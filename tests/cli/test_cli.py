@@ -77,20 +77,10 @@ def test_train_throughput_benchmark_prints_json():
     assert report["iterations"] >= 1 and 0 < report["ratio"] < 2
 
 
-def test_collect_and_train_student_commands(tmp_path):
-    import dataclasses
-
+def test_collect_and_train_student_commands(tmp_path, tiny_teacher):
     from perceptive_biped.cli import CollectArgs, run_collect, run_train_student
-    from perceptive_biped.training.config import preset
-    from perceptive_biped.training.trainer import Trainer
 
-    config = preset("default", "teacher")
-    config = dataclasses.replace(
-        config,
-        env=dataclasses.replace(config.env, num_envs=2, num_threads=1),
-        ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=1, num_learning_epochs=1),
-    )
-    teacher = Trainer(config, tmp_path / "teacher", progress=False).train(total_steps=16)
+    teacher = tiny_teacher()
     assert run_collect(CollectArgs(teacher=teacher, out=tmp_path / "data", steps=64, num_envs=2, threads=1)) == {"train": 64, "test": 14}
     rows = run_train_student(["--data", str(tmp_path / "data"), "--run-dir", str(tmp_path / "s"), "--config.epochs", "2", "--no-progress"])
     assert rows[-1]["epoch"] == 2

@@ -1,7 +1,6 @@
 """Terrain, curriculum and noisy heights inside the batched environment."""
 
 import numpy as np
-import pytest
 import torch
 
 from perceptive_biped.env import CassieEnv, EnvConfig

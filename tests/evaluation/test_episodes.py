@@ -1,7 +1,6 @@
 """Exactly-N-episode evaluation."""
 
 import numpy as np
-import torch
 
 from perceptive_biped.env import CassieEnv
 from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes

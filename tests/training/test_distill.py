@@ -1,15 +1,11 @@
 """Dataset round trip, collection and distillation end to end (tiny, on CPU)."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
 
-from perceptive_biped.training.config import preset
 from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset, segments_of
 from perceptive_biped.training.distill import StudentTrainConfig, StudentTrainer, collect, load_student
-from perceptive_biped.training.trainer import Trainer
 
 
 def test_dataset_round_trip_preserves_values_and_episode_boundaries(tmp_path):
@@ -42,14 +38,8 @@ def test_dataset_round_trip_preserves_values_and_episode_boundaries(tmp_path):
     assert segments_of(np.array([[False], [True]])) == [(0, 0, 2)]
 
 
-def test_collect_and_distill_end_to_end_lowers_both_losses(tmp_path):
-    config = preset("default", "teacher")
-    config = dataclasses.replace(
-        config,
-        env=dataclasses.replace(config.env, num_envs=2, num_threads=1),
-        ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=1, num_learning_epochs=1),
-    )
-    teacher = Trainer(config, tmp_path / "teacher", progress=False).train(total_steps=16)
+def test_collect_and_distill_end_to_end_lowers_both_losses(tmp_path, tiny_teacher):
+    teacher = tiny_teacher()
     written = collect(teacher, tmp_path / "data", steps=240, num_envs=4, shard_steps=30, num_threads=1, progress=False)
     assert written == {"train": 240, "test": 48}
     train = EpisodeDataset(tmp_path / "data" / "train")
@@ -61,22 +51,15 @@ def test_collect_and_distill_end_to_end_lowers_both_losses(tmp_path):
     assert "test_loss" in rows[-1]
     student, saved = load_student(tmp_path / "student" / "checkpoints" / "epoch_0006")
     assert saved["epoch"] == 6
+    baseline = tiny_teacher("baseline", "baseline")
     with pytest.raises(ValueError, match="collection needs a teacher"):
-        baseline_config = dataclasses.replace(config, policy="baseline")
-        baseline = Trainer(baseline_config, tmp_path / "baseline", progress=False).train(total_steps=16)
         collect(baseline, tmp_path / "data2", steps=8, num_envs=2, progress=False)
 
 
-def test_dagger_mode_trains_on_student_rollouts_and_checkpoints(tmp_path):
+def test_dagger_mode_trains_on_student_rollouts_and_checkpoints(tmp_path, tiny_teacher):
     from perceptive_biped.training.distill import DaggerConfig, train_dagger
 
-    config = preset("default", "teacher")
-    config = dataclasses.replace(
-        config,
-        env=dataclasses.replace(config.env, num_envs=2, num_threads=1),
-        ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=1, num_learning_epochs=1),
-    )
-    teacher = Trainer(config, tmp_path / "teacher", progress=False).train(total_steps=16)
+    teacher = tiny_teacher()
     rows = train_dagger(teacher, tmp_path / "dagger", DaggerConfig(total_steps=240, num_envs=4, tbptt_steps=10), num_threads=1, progress=False)
     assert len(rows) == 6 and rows[-1]["env_steps"] == 240
     assert all(np.isfinite(r["loss"]) for r in rows)

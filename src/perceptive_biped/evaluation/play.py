@@ -6,7 +6,6 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from perceptive_biped.env.cassie_env import CassieEnv
 from perceptive_biped.evaluation.episodes import evaluation_env_config

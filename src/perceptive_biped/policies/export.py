@@ -81,11 +81,28 @@ def export_onnx(actor: LocomotionRNNModel, config: dict, out_path: Path) -> tupl
     return out_path, metadata_path
 
 
+def robot_contract() -> dict:
+    """Action → PD-target mapping, motors, PD gains and torque limits, read from the built model."""
+    cassie = CassieModel(CassieModelConfig())
+    return {
+        "action": {
+            "pd_target_rad": "action * scale + neutral, clipped to target_range",
+            "scale": ACTION_SCALE_RAD.tolist(),
+            "neutral_rad": NEUTRAL_TARGETS_RAD.tolist(),
+            "target_range_rad": cassie.indices.actuator_joint_range_rad.tolist(),
+        },
+        "motors": list(MOTOR_NAMES),
+        "pd_gains": {
+            "kp_nm_per_rad": cassie.model.actuator_gainprm[:, 0].tolist(),
+            "kd_nm_s_per_rad": (-cassie.model.actuator_biasprm[:, 2]).tolist(),
+        },
+        "torque_limits_nm": cassie.indices.torque_limit_nm.tolist(),
+    }
+
+
 def deployment_metadata(actor: LocomotionRNNModel, config: dict, input_names: list[str]) -> dict:
     """The deployment contract of a policy (JSON-able)."""
     train = from_dict(TrainConfig, config["train_config"])
-    model_config = CassieModelConfig(sim_hz=2000.0, policy_hz=train.env.model.policy_hz)
-    cassie = CassieModel(model_config)
     layouts = {
         "proprioception": [{"name": n, "size": s, "meaning": m} for n, s, m in PROPRIOCEPTION_LAYOUT],
         "privileged": [{"name": n, "size": s, "meaning": m} for n, s, m in PRIVILEGED_LAYOUT],
@@ -115,18 +132,7 @@ def deployment_metadata(actor: LocomotionRNNModel, config: dict, input_names: li
         "lstm_state_shape": [actor.rnn.rnn.num_layers, 1, actor.rnn.rnn.hidden_size],
         "observation_layout": {g: layouts[g] for g in actor.flat_groups + ([actor.height_group] if actor.height_group else []) if g in layouts},
         "normalization": normalization,
-        "action": {
-            "pd_target_rad": "action * scale + neutral, clipped to target_range",
-            "scale": ACTION_SCALE_RAD.tolist(),
-            "neutral_rad": NEUTRAL_TARGETS_RAD.tolist(),
-            "target_range_rad": cassie.indices.actuator_joint_range_rad.tolist(),
-        },
-        "motors": list(MOTOR_NAMES),
-        "pd_gains": {
-            "kp_nm_per_rad": cassie.model.actuator_gainprm[:, 0].tolist(),
-            "kd_nm_s_per_rad": (-cassie.model.actuator_biasprm[:, 2]).tolist(),
-        },
-        "torque_limits_nm": cassie.indices.torque_limit_nm.tolist(),
+        **robot_contract(),
         "rates_hz": {"policy": train.env.model.policy_hz, "pd": 2000.0, "trained_physics": train.env.model.sim_hz},
         "gait_period_steps": train.env.gait_period_steps,
         "trained": {"iteration": config["iteration"], "env_steps": config["env_steps"]},
@@ -170,7 +176,6 @@ def export_student_onnx(student: nn.Module, config: dict, out_path: Path) -> tup
     tmp = out_path.with_name(f".{out_path.name}.tmp")
     torch.onnx.export(step, inputs, str(tmp), input_names=STUDENT_INPUTS, output_names=STUDENT_OUTPUTS, opset_version=18, dynamo=False)
     tmp.replace(out_path)
-    cassie = CassieModel(CassieModelConfig())
     metadata = {
         "format": 1,
         "policy": "student",
@@ -183,15 +188,7 @@ def export_student_onnx(student: nn.Module, config: dict, out_path: Path) -> tup
         },
         "normalization": {"proprio_mean": student.proprio_mean.tolist(), "proprio_std": student.proprio_std.tolist(), "inside_graph": True},
         "gates": "alpha (192): trust in the encoded heights; beta (636): trust in each raw sample of the reconstruction",
-        "action": {
-            "pd_target_rad": "action * scale + neutral, clipped to target_range",
-            "scale": ACTION_SCALE_RAD.tolist(),
-            "neutral_rad": NEUTRAL_TARGETS_RAD.tolist(),
-            "target_range_rad": cassie.indices.actuator_joint_range_rad.tolist(),
-        },
-        "motors": list(MOTOR_NAMES),
-        "pd_gains": {"kp_nm_per_rad": cassie.model.actuator_gainprm[:, 0].tolist(), "kd_nm_s_per_rad": (-cassie.model.actuator_biasprm[:, 2]).tolist()},
-        "torque_limits_nm": cassie.indices.torque_limit_nm.tolist(),
+        **robot_contract(),
         "rates_hz": {"policy": 40.0, "pd": 2000.0},
         "trained": {"epoch": config.get("epoch")},
     }
