@@ -156,3 +156,26 @@ def test_periodic_evaluation_keeps_the_best_checkpoint(tmp_path):
     assert set(report) >= {"flat", "step_0.20", "stair_descent_0.12", "score", "best_score"}
     assert (tmp_path / "checkpoints" / "best" / "policy.safetensors").is_file()
     assert ckpt.latest_checkpoint(tmp_path).name == "iter_000002"  # best does not move latest
+
+
+@pytest.mark.timeout(240)
+def test_sigterm_finishes_the_iteration_and_writes_a_checkpoint(tmp_path):
+    import signal
+    import time
+
+    command = [
+        sys.executable, "-m", "perceptive_biped.cli", "train", "baseline", "--run-dir", str(tmp_path),
+        "--config.env.num-envs", "2", "--config.env.num-threads", "1", "--config.ppo.num-steps-per-env", "8",
+        "--config.ppo.num-mini-batches", "1", "--total-steps", "100000000", "--no-progress",
+    ]  # fmt: skip
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    progress = tmp_path / "progress.csv"
+    deadline = time.monotonic() + 180
+    while (not progress.exists() or len(progress.read_text().splitlines()) < 3) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 0, stderr[-2000:]
+    rows = len(progress.read_text().strip().splitlines()) - 1
+    latest = ckpt.latest_checkpoint(tmp_path)
+    assert latest is not None and json.loads((latest / "config.json").read_text())["iteration"] == rows

@@ -15,6 +15,8 @@ import importlib.metadata
 import json
 import os
 import platform
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -330,8 +332,12 @@ class Trainer:
         returns_window: list[float] = []
         lengths_window: list[float] = []
         started = time.monotonic()
+        self._stop_requested = False
+        previous_handlers = self._install_stop_handlers()
         try:
             while self.env_steps < total and (max_seconds is None or time.monotonic() - started < max_seconds):
+                if self._stop_requested:
+                    break
                 self.apply_schedules()
                 start = time.perf_counter()
                 with torch.inference_mode():
@@ -399,4 +405,16 @@ class Trainer:
             bar.close()
             if self._writer is not None:
                 self._writer.close()
+            for signum, handler in previous_handlers.items():
+                signal.signal(signum, handler)
         return last_checkpoint
+
+    def request_stop(self, *_: object) -> None:
+        """Finish the current iteration, write a checkpoint and return from :meth:`train`."""
+        self._stop_requested = True
+
+    def _install_stop_handlers(self) -> dict:
+        # SIGINT/SIGTERM end training cleanly with a final checkpoint (main thread only)
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {signum: signal.signal(signum, self.request_stop) for signum in (signal.SIGINT, signal.SIGTERM)}
