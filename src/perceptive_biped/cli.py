@@ -11,6 +11,7 @@ Subcommands:
     collect  teacher rollouts for student distillation; `train student` distils from them.
     evaluate  the paper's experiments (JSON, CSV, figures, report.md).
     play   render a policy over a terrain to MP4 / filmstrip.
+    curves plot a training run's progress.csv.
 """
 
 from __future__ import annotations
@@ -421,6 +422,25 @@ def run_play(args: PlayArgs) -> dict:
     return result
 
 
+@dataclasses.dataclass
+class CurvesArgs:
+    """Plot a training run's curves (return, episode length, velocity reward, falls, difficulty, std)."""
+
+    run_dir: Path
+    """Run directory with progress.csv."""
+    out: Path | None = None
+    """PNG to write (default: RUN_DIR/training_curves.png)."""
+
+
+def run_curves(args: CurvesArgs) -> Path:
+    """Plot and print the path."""
+    from perceptive_biped.training.curves import plot_curves
+
+    path = plot_curves(args.run_dir, args.out)
+    print(path)
+    return path
+
+
 def main() -> None:
     """Console entry point."""
     import sys
@@ -429,10 +449,10 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "play": PlayArgs},
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "play": PlayArgs, "curves": CurvesArgs},
         prog="perceptive-biped",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, PlayArgs: run_play}
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, PlayArgs: run_play, CurvesArgs: run_curves}
     from perceptive_biped.training.checkpoint import CheckpointError
 
     try:

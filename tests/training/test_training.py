@@ -179,3 +179,14 @@ def test_sigterm_finishes_the_iteration_and_writes_a_checkpoint(tmp_path):
     rows = len(progress.read_text().strip().splitlines()) - 1
     latest = ckpt.latest_checkpoint(tmp_path)
     assert latest is not None and json.loads((latest / "config.json").read_text())["iteration"] == rows
+
+
+def test_training_curves_are_plotted_from_progress_csv(tmp_path):
+    from perceptive_biped.training.curves import plot_curves
+
+    trainer = Trainer(tiny(), tmp_path, progress=False)
+    trainer.train(total_steps=3 * trainer.steps_per_iteration)
+    png = plot_curves(tmp_path)
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
+    with pytest.raises(FileNotFoundError, match="progress.csv"):
+        plot_curves(tmp_path / "nothing")

@@ -1,0 +1,52 @@
+"""Training curves from a run's ``progress.csv`` (PNG)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+PANELS = (
+    ("mean_return", "mean episode return"),
+    ("mean_episode_length", "mean episode length [steps]"),
+    ("Episode_Reward/lin_vel", "velocity reward per step"),
+    ("Episode/fall_fraction", "fraction of episodes ending in a fall"),
+    ("terrain_difficulty", "terrain difficulty"),
+    ("action_std", "action std"),
+)
+
+
+def plot_curves(run_dir: Path, out: Path | None = None) -> Path:
+    """Plot the standard training curves of ``run_dir`` against env steps; returns the PNG path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(run_dir) / "progress.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"no progress.csv in {run_dir}")
+    with open(path) as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows:
+        raise ValueError(f"{path} has no rows yet")
+    steps = np.array([float(r["env_steps"]) for r in rows]) / 1e6
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
+    for ax, (key, label) in zip(axes.ravel(), PANELS):
+        values = np.array([float(r.get(key) or "nan") for r in rows])
+        ax.plot(steps, values, lw=0.8, alpha=0.5)
+        if len(values) >= 10:
+            kernel = np.ones(10) / 10
+            valid = np.where(np.isnan(values), np.nanmean(values), values)
+            ax.plot(steps[9:], np.convolve(valid, kernel, mode="valid"), lw=1.5)
+        ax.set(title=label)
+    for ax in axes[-1]:
+        ax.set_xlabel("env steps [M]")
+    wall_h = float(rows[-1]["wall_s"]) / 3600
+    fig.suptitle(f"{Path(run_dir).name}: {steps[-1]:.2f} M env steps, {wall_h:.2f} h")
+    fig.tight_layout()
+    out = Path(out) if out is not None else Path(run_dir) / "training_curves.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
