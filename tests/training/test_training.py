@@ -190,3 +190,9 @@ def test_training_curves_are_plotted_from_progress_csv(tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
     with pytest.raises(FileNotFoundError, match="progress.csv"):
         plot_curves(tmp_path / "nothing")
+
+
+def test_checkpoint_files_are_readable_by_others(tmp_path):
+    directory = ckpt.save_checkpoint(tmp_path / "c", {"w": torch.zeros(2)}, {"kind": "teacher"})
+    assert oct(directory.stat().st_mode)[-3:] == "755"
+    assert oct((directory / "policy.safetensors").stat().st_mode)[-3:] == "644"

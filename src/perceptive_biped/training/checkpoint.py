@@ -103,6 +103,8 @@ def save_checkpoint(
             save_file(_tensors(training_state.get("rng_tensors", {})) or {"_": torch.zeros(1)}, state_dir / "rng.safetensors")
             with open(state_dir / "state.json", "w") as handle:
                 json.dump({"optimizer": opt_meta, **training_state.get("json", {})}, handle, indent=2)
+        for path in [tmp, *tmp.rglob("*")]:  # mkdtemp is owner-only: make checkpoints shareable
+            os.chmod(path, 0o755 if path.is_dir() else 0o644)
         if directory.exists():
             shutil.rmtree(directory)
         os.replace(tmp, directory)

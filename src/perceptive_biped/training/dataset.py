@@ -70,6 +70,8 @@ class DatasetWriter:
                     raise ValueError(f"{field} has shape {arrays[field].shape}, expected (steps, envs) = {done.shape}")
                 np.save(tmp / f"{field}.npy", np.asarray(arrays[field], dtype=dtype))
             np.save(tmp / "done.npy", np.asarray(done, dtype=bool))
+            for path in [tmp, *tmp.iterdir()]:
+                os.chmod(path, 0o755 if path.is_dir() else 0o644)
             os.replace(tmp, self.directory / name)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
