@@ -31,7 +31,12 @@ if TYPE_CHECKING:  # imported lazily at run time (tyro resolves them from this m
 
 @dataclasses.dataclass
 class DemoArgs:
-    """Roll out random PD-target offsets in the batched Cassie environment."""
+    """Walk a policy over every terrain type (MP4s + summary), or, without one, a random-action rollout."""
+
+    policy: Path | None = None
+    """Policy checkpoint to demonstrate; None runs the random-action rollout (no policy ships yet)."""
+    out: Path = Path("demo")
+    """Directory for the per-terrain MP4s and summary.json (policy demo)."""
 
     num_envs: int = 8
     """Parallel environments."""
@@ -51,8 +56,29 @@ class DemoArgs:
     """Also write the summary as JSON here."""
 
 
+def run_policy_demo(args: DemoArgs) -> dict:
+    """Walk ``args.policy`` forward over each terrain type, one MP4 each, and summarise."""
+    from perceptive_biped.evaluation.experiments import TERRAINS
+    from perceptive_biped.evaluation.play import play
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = {}
+    for terrain in TERRAINS:
+        result = play(str(args.policy), terrain, video=args.out / f"{terrain}.mp4", steps=args.steps, seed=args.seed, width=480, height=360)
+        rows[terrain] = {"success": not result["fell"], "mean_speed_m_s": result["mean_speed_m_s"], "video": f"{terrain}.mp4"}
+    summary = {"policy": str(args.policy), "steps": args.steps, "terrains": rows}
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"{'terrain':>16} | success | speed [m/s]")
+    for terrain, row in rows.items():
+        print(f"{terrain:>16} | {'yes' if row['success'] else 'no':>7} | {row['mean_speed_m_s']:.2f}")
+    print(f"videos and summary.json in {args.out}")
+    return summary
+
+
 def run_demo(args: DemoArgs) -> dict:
-    """Run the random-action demo and return its summary (also printed)."""
+    """Run the policy demo, or the random-action demo without a policy; returns the summary."""
+    if args.policy is not None:
+        return run_policy_demo(args)
     import numpy as np
     import torch
     from tqdm import tqdm

@@ -86,3 +86,17 @@ def test_collect_and_train_student_commands(tmp_path, tiny_teacher):
     assert rows[-1]["epoch"] == 2
     rows = run_train_student(["--mode", "dagger", "--teacher", str(teacher), "--run-dir", str(tmp_path / "d"), "--dagger.total-steps", "40", "--dagger.num-envs", "2", "--dagger.tbptt-steps", "10", "--no-progress"])
     assert rows[-1]["env_steps"] == 40
+
+
+def test_policy_demo_writes_a_video_per_terrain_and_a_summary(tmp_path, tiny_teacher):
+    import pytest
+
+    teacher = tiny_teacher()
+    try:
+        summary = run_demo(DemoArgs(policy=teacher, out=tmp_path / "demo", steps=6))
+    except Exception as err:  # no OpenGL backend
+        pytest.skip(f"offscreen rendering unavailable: {err}")
+    assert set(summary["terrains"]) == {"hills", "edges", "quantized_hills", "squares", "stairs", "flat"}
+    for terrain in summary["terrains"]:
+        assert (tmp_path / "demo" / f"{terrain}.mp4").stat().st_size > 1000
+    assert json.loads((tmp_path / "demo" / "summary.json").read_text())["steps"] == 6

@@ -39,6 +39,7 @@ def play(
     size: float | None = None,
     width: int = 640,
     height: int = 480,
+    render: bool = True,
 ) -> dict:
     """Walk ``policy_spec`` (checkpoint, random or zero) forward at 1 m/s over ``terrain``.
 
@@ -61,21 +62,25 @@ def play(
     env.set_terrain(np.array([0]), terrain_heights(terrain, config.model.height_field, seed, size)[None])
     from perceptive_biped.env.render import EnvRenderer
 
-    renderer = EnvRenderer(env, 0, width=width, height=height)
+    render = render and (video is not None or filmstrip is not None)
+    renderer = EnvRenderer(env, 0, width=width, height=height) if render else None
     obs = env.reset()
     policy.reset(1)
     frames, fell, distance = [], False, 0.0
     for _ in range(steps):
         actions = policy.act(obs)
-        markers = _markers(env, obs) if show_heights else None
-        frames.append(renderer.render(markers))
+        if renderer is not None:
+            frames.append(renderer.render(_markers(env, obs) if show_heights else None))
+        else:
+            frames.append(None)
         obs, _, dones, extras = env.step(actions)
         if bool(extras["terminated"][0]):
             fell = True
         if bool(dones[0]):
             break
     distance = float(env.state.base_pos[0, 0])
-    renderer.close()
+    if renderer is not None:
+        renderer.close()
     if video is not None:
         import imageio.v2 as imageio
 
@@ -87,7 +92,15 @@ def play(
         picks = np.linspace(0, len(frames) - 1, num=min(6, len(frames))).round().astype(int)
         Path(filmstrip).parent.mkdir(parents=True, exist_ok=True)
         imageio.imwrite(filmstrip, np.concatenate([frames[i] for i in picks], axis=1))
-    return {"policy": policy.name, "terrain": terrain, "frames": len(frames), "fell": fell, "distance_m": distance}
+    seconds = len(frames) * env.policy_dt_s
+    return {
+        "policy": policy.name,
+        "terrain": terrain,
+        "frames": len(frames),
+        "fell": fell,
+        "distance_m": distance,
+        "mean_speed_m_s": distance / seconds if seconds else 0.0,
+    }
 
 
 def _markers(env: CassieEnv, obs) -> tuple[np.ndarray, np.ndarray]:
