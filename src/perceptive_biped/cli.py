@@ -350,7 +350,7 @@ def run_export(args: ExportArgs) -> tuple[Path, Path]:
 
 @dataclasses.dataclass
 class WalkCheckArgs:
-    """Flat-ground walking check: 1 m/s forward, exactly N seeded episodes at 2 kHz, no randomisation."""
+    """Flat-ground walking check: 1 m/s forward, exactly N seeded, domain-randomised episodes at 2 kHz."""
 
     policy: Path
     """Policy checkpoint directory."""
@@ -477,6 +477,7 @@ def main() -> None:
     args = tyro.extras.subcommand_cli_from_dict(
         {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "play": PlayArgs, "curves": CurvesArgs},
         prog="perceptive-biped",
+        description="Perceptive bipedal locomotion for Cassie. Training: `perceptive-biped train teacher|baseline|student --help`.",
     )
     handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, PlayArgs: run_play, CurvesArgs: run_curves}
     from perceptive_biped.training.checkpoint import CheckpointError
