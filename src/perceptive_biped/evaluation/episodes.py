@@ -22,7 +22,11 @@ import torch
 
 from perceptive_biped.env.cassie_env import CassieEnv
 from perceptive_biped.env.config import CommandConfig, DomainRandomizationConfig, EnvConfig
-from perceptive_biped.robot.cassie import CassieModelConfig
+from perceptive_biped.robot.cassie import CassieModelConfig, HeightFieldConfig
+
+EVALUATION_FIELD = HeightFieldConfig(half_extent_m=11.0)
+"""Evaluation fields are larger than training ones (±11 m): 300 steps at up to 1.3 m/s stay on them,
+so a fast policy's episodes are not cut short by the field edge."""
 from perceptive_biped.terrain.curriculum import TerrainConfig
 
 FORWARD_ONLY = CommandConfig(
@@ -68,7 +72,7 @@ def evaluation_env_config(
     num_threads: int = 0,
     randomize: bool = False,
 ) -> EnvConfig:
-    """Env config for evaluation: forward 1 m/s, 2 kHz physics, flat until set.
+    """Env config for evaluation: forward 1 m/s, 2 kHz physics, a ±11 m field, flat until set.
 
     Without randomisation every episode on the same terrain is the same simulation; ``randomize``
     draws masses, damping and friction per episode from ``seed`` so episodes differ.
@@ -77,7 +81,7 @@ def evaluation_env_config(
         num_envs=episodes,
         seed=seed,
         num_threads=num_threads,
-        model=CassieModelConfig(sim_hz=sim_hz),
+        model=CassieModelConfig(sim_hz=sim_hz, height_field=EVALUATION_FIELD),
         commands=FORWARD_ONLY,
         randomization=DomainRandomizationConfig(enabled=randomize),
         terrain=TerrainConfig(enabled=False),
