@@ -212,6 +212,10 @@ class TrainCommand:
     """Stop after this many env steps (default: the schedule's total)."""
     resume: bool = False
     """Continue the run in --run-dir from its latest checkpoint (its saved config wins)."""
+    init_from: Path | None = None
+    """Start a new run from this checkpoint's actor (and matching critic) weights, e.g. a flat-ground teacher."""
+    max_minutes: float | None = None
+    """Stop (with a checkpoint) after this much wall time."""
     no_progress: bool = False
     """Disable the progress bar."""
 
@@ -321,8 +325,10 @@ def run_train(argv: list[str]) -> Path | None:
         prog=f"perceptive-biped train {policy}",
         default=TrainCommand(run_dir=Path("runs") / policy, config=defaults),
     )
-    trainer = Trainer(command.config, command.run_dir, resume=command.resume, progress=not command.no_progress)
-    final = trainer.train(command.total_steps)
+    if command.max_minutes is not None and not command.max_minutes > 0:
+        raise SystemExit(f"--max-minutes must be > 0, got {command.max_minutes}")
+    trainer = Trainer(command.config, command.run_dir, resume=command.resume, progress=not command.no_progress, init_from=command.init_from)
+    final = trainer.train(command.total_steps, max_seconds=None if command.max_minutes is None else 60 * command.max_minutes)
     if trainer.rank == 0:
         print(f"trained {trainer.env_steps} env steps in {trainer.wall_s / 60:.1f} min; checkpoint: {final}")
     return final

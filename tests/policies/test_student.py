@@ -3,7 +3,10 @@
 import pytest
 import torch
 
-from perceptive_biped.policies.student import StudentPolicy, distillation_loss, masked_mse
+from tensordict import TensorDict
+
+from perceptive_biped.policies.models import LocomotionRNNModel
+from perceptive_biped.policies.student import StudentActor, StudentPolicy, distillation_loss, masked_mse
 
 
 def batch(t=6, n=3, seed=0):
@@ -103,3 +106,29 @@ def test_student_onnx_export_matches_pytorch(tmp_path):
             np.testing.assert_allclose(ours, theirs.numpy(), atol=1e-5)
         states = [torch.as_tensor(x) for x in got[4:]]
     assert "alpha" in metadata_path.read_text()
+
+
+def test_student_actor_follows_the_rsl_rl_model_interface():
+    torch.manual_seed(0)
+    student = StudentPolicy()
+    actor = StudentActor(student)
+    for name in ("forward", "reset", "get_hidden_state", "detach_hidden_state"):
+        assert callable(getattr(LocomotionRNNModel, name)) and callable(getattr(actor, name))
+    assert actor.is_recurrent and LocomotionRNNModel.is_recurrent
+    p, h = batch(t=3)
+    sequence, _ = student(p, h)
+    for t in range(3):
+        actions = actor(TensorDict({"proprioception": p[t], "noisy_heights": h[t]}, batch_size=[3]))
+        torch.testing.assert_close(actions, sequence["actions"][t], atol=1e-5, rtol=1e-5)
+    assert torch.all((actor.last_outputs["alpha"] > 0) & (actor.last_outputs["alpha"] < 1))
+    before = actor.get_hidden_state()
+    actor.reset(torch.tensor([1, 0, 0]))  # rsl_rl passes dones as integers
+    after = actor.get_hidden_state()
+    assert torch.all(after.lstm_h[:, 0] == 0) and torch.equal(after.gru2[:, 1:], before.gru2[:, 1:])
+    actor.detach_hidden_state()
+    assert not actor.get_hidden_state().lstm_c.requires_grad
+    actor.reset()
+    fresh = actor(TensorDict({"proprioception": p[0], "noisy_heights": h[0]}, batch_size=[3]))
+    torch.testing.assert_close(fresh, sequence["actions"][0], atol=1e-5, rtol=1e-5)
+    with pytest.raises(KeyError, match="noisy_heights"):
+        actor(TensorDict({"proprioception": p[0]}, batch_size=[3]))

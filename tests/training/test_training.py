@@ -29,7 +29,7 @@ def tiny(policy="teacher", critic="asymmetric", **schedule) -> TrainConfig:
 
 
 def test_config_json_round_trip_for_every_preset():
-    for name in ("default", "paper", "flat"):
+    for name in ("default", "paper", "flat", "terrain"):
         config = preset(name, "baseline")
         assert from_dict(TrainConfig, json.loads(json.dumps(to_dict(config)))) == config
     with pytest.raises(ValueError, match="unknown preset"):
@@ -49,6 +49,37 @@ def test_paper_preset_has_the_papers_hyperparameters():
     assert (schedule.gait_switch_steps, schedule.terrain_ramp_start_steps, schedule.total_steps) == (10e6, 12e6, 60e6)
     scaled = ScheduleConfig(scale=0.1)
     assert scaled.steps("gait_switch_steps") == 1_000_000 and scaled.steps("total_steps") == 6_000_000
+
+
+def test_terrain_preset_continues_the_flat_recipe_on_an_adaptive_terrain_curriculum():
+    flat, terrain = preset("flat"), preset("terrain")
+    assert terrain.env.commands == flat.env.commands and terrain.env.commands.forward == 1.0
+    assert terrain.env.terrain.enabled and terrain.env.terrain.curriculum == "adaptive"
+    assert terrain.schedule.gait_switch_steps == flat.schedule.gait_switch_steps
+    assert not flat.env.terrain.enabled
+
+
+def test_init_from_warm_starts_weights_but_not_counters(tmp_path):
+    source = Trainer(tiny(), tmp_path / "source", progress=False)
+    source_ckpt = source.train(total_steps=source.steps_per_iteration)
+    warm = Trainer(tiny(), tmp_path / "warm", progress=False, init_from=source_ckpt)
+    for name, value in source.alg.actor.state_dict().items():
+        assert torch.equal(warm.alg.actor.state_dict()[name], value), name
+    for name, value in source.alg.critic.state_dict().items():
+        assert torch.equal(warm.alg.critic.state_dict()[name], value), name
+    assert warm.env_steps == 0 and warm.iteration == 0
+    assert warm.init_from == {"path": str(source_ckpt), "env_steps": source.env_steps, "iteration": 1, "critic_loaded": True}
+    saved = warm.train(total_steps=warm.steps_per_iteration)
+    assert json.loads((saved / ckpt.CONFIG_FILE).read_text())["init_from"]["env_steps"] == source.env_steps
+    # resuming the warm-started run keeps the provenance
+    assert Trainer(tiny(), tmp_path / "warm", progress=False, resume=True).init_from == warm.init_from
+    # a recurrent critic cannot take the asymmetric critic's weights: actor only
+    other_critic = Trainer(tiny(critic="recurrent"), tmp_path / "other", progress=False, init_from=source_ckpt)
+    assert other_critic.init_from["critic_loaded"] is False
+    with pytest.raises(ckpt.CheckpointError, match="needs a baseline checkpoint"):
+        Trainer(tiny("baseline"), tmp_path / "b", progress=False, init_from=source_ckpt)
+    with pytest.raises(ValueError, match="either resume or init_from"):
+        Trainer(tiny(), tmp_path / "warm", progress=False, resume=True, init_from=source_ckpt)
 
 
 @pytest.mark.parametrize("policy, critic", [("teacher", "asymmetric"), ("baseline", "recurrent")])

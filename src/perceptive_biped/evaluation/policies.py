@@ -23,23 +23,22 @@ class EvalPolicy:
 
     def __init__(self, name: str, kind: str, groups: tuple[str, ...], model: torch.nn.Module | None = None, seed: int = 0):
         self.name, self.kind, self.groups, self.model = name, kind, groups, model
-        self._state = None
         self._generator = torch.Generator().manual_seed(seed)
-        self.last_outputs: dict[str, torch.Tensor] = {}
 
     def reset(self, num_envs: int) -> None:
         """Fresh recurrent state for ``num_envs`` envs."""
-        if self.kind in ("teacher", "baseline"):
+        if self.model is not None:
             self.model.reset()
-        elif self.kind == "student":
-            self._state = self.model.initial_state(num_envs)
 
     def reset_done(self, dones: torch.Tensor) -> None:
         """Zero the recurrent state of finished envs only."""
-        if self.kind in ("teacher", "baseline"):
+        if self.model is not None:
             self.model.reset(dones.long())
-        elif self.kind == "student" and self._state is not None:
-            self._state = self._state.reset(dones)
+
+    @property
+    def last_outputs(self) -> dict[str, torch.Tensor]:
+        """The student's last belief outputs (gates, reconstruction); empty for other kinds."""
+        return getattr(self.model, "last_outputs", {})
 
     @torch.inference_mode()
     def act(self, obs: TensorDict) -> torch.Tensor:
@@ -49,10 +48,6 @@ class EvalPolicy:
             return torch.zeros(n, 10)
         if self.kind == "random":
             return torch.randn(n, 10, generator=self._generator) * 0.3
-        if self.kind == "student":
-            outputs, self._state = self.model(obs["proprioception"], obs["noisy_heights"], self._state)
-            self.last_outputs = outputs
-            return outputs["actions"]
         return self.model(obs)
 
 
@@ -67,8 +62,11 @@ def load_eval_policy(spec: str | Path, seed: int = 0) -> EvalPolicy:
     if kind == "student":
         from perceptive_biped.training.distill import load_student
 
+        from perceptive_biped.policies.student import StudentActor
+
         student, _ = load_student(path)
-        return EvalPolicy(path.name, "student", ("proprioception", "noisy_heights"), student)
+        actor = StudentActor(student).eval()
+        return EvalPolicy(path.name, "student", actor.obs_groups_needed, actor)
     from perceptive_biped.training.trainer import load_policy
 
     actor, config = load_policy(path)

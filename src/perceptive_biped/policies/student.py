@@ -143,3 +143,62 @@ def distillation_loss(outputs: dict[str, torch.Tensor], teacher_actions: torch.T
     action = masked_mse(outputs["actions"], teacher_actions, mask)
     reconstruction = masked_mse(outputs["reconstruction"], clean_heights, mask)
     return {"loss": action + reconstruction_weight * reconstruction, "action": action, "reconstruction": reconstruction}
+
+
+class StudentActor(nn.Module):
+    """The student behind rsl_rl's actor-model interface, so evaluation, play and rsl_rl algorithms
+    treat it like the teacher and baseline models.
+
+    ``forward(obs)`` takes a TensorDict with ``proprioception`` (N, 44) and ``noisy_heights``
+    (N, 636) and returns actions (N, 10), keeping the recurrent state inside (reset per env with
+    :meth:`reset`). The last step's belief outputs (``alpha``, ``beta``, ``reconstruction`` …) stay
+    in :attr:`last_outputs` so the attention can be inspected.
+    """
+
+    is_recurrent: bool = True
+    obs_groups_needed = ("proprioception", "noisy_heights")
+
+    def __init__(self, student: StudentPolicy):
+        super().__init__()
+        self.student = student
+        self.obs_groups = list(self.obs_groups_needed)
+        self.hidden_state: StudentState | None = None
+        self.last_outputs: dict[str, torch.Tensor] = {}
+
+    def forward(self, obs, masks: torch.Tensor | None = None, hidden_state: StudentState | None = None, stochastic_output: bool = False) -> torch.Tensor:
+        """Deterministic actions for one step (N, ·) or a sequence (T, N, ·) of observations.
+
+        ``stochastic_output`` is accepted for interface compatibility; the student is deterministic.
+        """
+        missing = [g for g in self.obs_groups_needed if g not in obs.keys()]
+        if missing:
+            raise KeyError(f"student needs observation groups {self.obs_groups_needed}, missing {missing}")
+        state = hidden_state if hidden_state is not None else self.hidden_state
+        proprioception = obs["proprioception"]
+        if state is not None and state.gru1.shape[1] != proprioception.shape[-2]:
+            state = None  # a new batch size: start fresh rather than mix envs
+        outputs, new_state = self.student(proprioception, obs["noisy_heights"], state)
+        if hidden_state is None:
+            self.hidden_state = new_state
+        self.last_outputs = outputs
+        return outputs["actions"]
+
+    def reset(self, dones: torch.Tensor | None = None, hidden_state: StudentState | None = None) -> None:
+        """Zero the recurrent state of envs where ``dones`` is true (all envs when ``None``)."""
+        if hidden_state is not None:
+            self.hidden_state = hidden_state
+        elif dones is None or self.hidden_state is None:
+            self.hidden_state = None
+        else:
+            self.hidden_state = self.hidden_state.reset(dones)
+
+    def get_hidden_state(self) -> StudentState | None:
+        """The recurrent state (two GRUs and the LSTM)."""
+        return self.hidden_state
+
+    def detach_hidden_state(self, dones: torch.Tensor | None = None) -> None:
+        """Detach the state from the graph (truncated BPTT), zeroing finished envs when given."""
+        if self.hidden_state is None:
+            return
+        state = StudentState(*(getattr(self.hidden_state, f.name).detach() for f in dataclasses.fields(StudentState)))
+        self.hidden_state = state.reset(dones) if dones is not None else state

@@ -11,6 +11,11 @@ Presets:
   throughput of 2 kHz; evaluation always runs at 2 kHz), and the paper's schedules.
 * ``flat`` — ``default`` on flat ground with forward 1 m/s commands and the clock-based gait reward
   throughout: the recipe check that the teacher walks before terrain is introduced.
+* ``terrain`` — ``flat``'s commands and gait reward on the full terrain mix with the adaptive
+  per-env curriculum (levels rise when an env covers half its commanded distance, fall when it
+  falls) instead of the linear ramp: meant to continue a walking flat teacher
+  (``--init-from checkpoints/flat_teacher``), so the terrain gets harder as fast as the policy
+  copes rather than on a fixed step schedule.
 
 All schedule step counts are environment steps summed over every env and process, and
 ``ScheduleConfig.scale`` stretches or shrinks them together.
@@ -182,10 +187,18 @@ def preset(name: str, policy: str = "teacher") -> TrainConfig:
             env=EnvConfig(model=CassieModelConfig(sim_hz=1000.0), commands=forward, terrain=TerrainConfig(enabled=False)),
             schedule=ScheduleConfig(total_steps=15e6, gait_switch_steps=1e12, terrain_ramp_start_steps=1e12, terrain_ramp_end_steps=2e12),
         )
-    raise ValueError(f"unknown preset {name!r}; allowed: ('default', 'paper', 'flat')")
+    if name == "terrain":
+        flat = preset("flat", policy)
+        return dataclasses.replace(
+            flat,
+            preset=name,
+            env=dataclasses.replace(flat.env, terrain=TerrainConfig(curriculum="adaptive")),
+            schedule=dataclasses.replace(flat.schedule, total_steps=30e6),
+        )
+    raise ValueError(f"unknown preset {name!r}; allowed: {PRESETS}")
 
 
-PRESETS = ("default", "paper", "flat")
+PRESETS = ("default", "paper", "flat", "terrain")
 
 
 def to_dict(config: Any) -> Any:

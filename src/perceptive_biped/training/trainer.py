@@ -97,8 +97,20 @@ def package_versions() -> dict[str, str]:
 class Trainer:
     """One training run in ``run_dir`` (rank 0 writes logs and checkpoints)."""
 
-    def __init__(self, config: TrainConfig, run_dir: Path, *, resume: bool = False, progress: bool = True):
+    def __init__(
+        self,
+        config: TrainConfig,
+        run_dir: Path,
+        *,
+        resume: bool = False,
+        progress: bool = True,
+        init_from: Path | None = None,
+    ):
+        """Build env, models and PPO; ``resume`` continues ``run_dir``'s latest checkpoint (its saved
+        config wins), ``init_from`` warm-starts a new run from another checkpoint's weights."""
         self.rank, self.local_rank, self.world = distributed_context()
+        if resume and init_from is not None:
+            raise ValueError("give either resume or init_from, not both: a resumed run keeps its own weights")
         self.run_dir = Path(run_dir)
         self.progress = progress and self.rank == 0
         resume_from = ckpt.latest_checkpoint(self.run_dir) if resume else None
@@ -164,9 +176,13 @@ class Trainer:
         self.wall_s = 0.0
         self.best_score = -1.0
         self.steps_per_iteration = ppo.num_steps_per_env * self.env.num_envs * self.world
+        self.init_from: dict | None = None
         if resume_from is not None:
             self._restore(resume_from)
-        elif self.world > 1:
+            self.init_from = json.loads((resume_from / ckpt.CONFIG_FILE).read_text()).get("init_from")
+        elif init_from is not None:
+            self.init_from = self._warm_start(Path(init_from))
+        if self.world > 1 and resume_from is None:
             self.alg.broadcast_parameters()
         self._writer = None
         self._csv_path = self.run_dir / "progress.csv"
@@ -189,6 +205,7 @@ class Trainer:
             "iteration": self.iteration,
             "env_steps": self.env_steps,
             "train_config": to_dict(self.config),
+            "init_from": self.init_from,
         }
 
     def save(self, name: str | None = None, mark_latest: bool = True) -> Path:
@@ -239,6 +256,32 @@ class Trainer:
             scores[name] = float(run_episodes(policy, env, terrain.heights, terrain.far_edge_x_m).passed.mean())
         scores["score"] = float(np.mean(list(scores.values())))
         return scores
+
+    def _warm_start(self, directory: Path) -> dict:
+        """Load actor (and, when shapes match, critic) weights of another run's checkpoint.
+
+        The new run's counters, optimizer, schedules and curriculum start from zero; the source
+        and its env-step count are recorded in every checkpoint as ``init_from``.
+        """
+        data = ckpt.load_checkpoint(directory)
+        source_kind = data["config"].get("kind")
+        if source_kind != self.config.policy:
+            raise ckpt.CheckpointError(f"{directory}: --init-from needs a {self.config.policy} checkpoint, got a {source_kind!r} one")
+        ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
+        critic_loaded = False
+        critic_path = directory / ckpt.STATE_DIR / "critic.safetensors"
+        if critic_path.exists():
+            critic_tensors = ckpt.load_checkpoint(directory, training_state=True)["critic"]
+            expected = self.alg.critic.state_dict()
+            if set(critic_tensors) == set(expected) and all(critic_tensors[k].shape == expected[k].shape for k in expected):
+                self.alg.critic.load_state_dict(critic_tensors)
+                critic_loaded = True
+        return {
+            "path": str(directory),
+            "env_steps": int(data["config"].get("env_steps", 0)),
+            "iteration": int(data["config"].get("iteration", 0)),
+            "critic_loaded": critic_loaded,
+        }
 
     def _restore(self, directory: Path) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
