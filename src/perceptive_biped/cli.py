@@ -236,6 +236,8 @@ class StudentCommand:
     """Dataset-mode hyperparameters."""
     dagger: "DaggerConfig" = None  # type: ignore[assignment]
     """DAgger-mode hyperparameters."""
+    resume: bool = False
+    """Dataset mode: continue --run-dir from its latest checkpoint (its saved config wins)."""
     no_progress: bool = False
     """Disable the progress bar."""
 
@@ -290,7 +292,7 @@ def run_train_student(argv: list[str]):
         raise SystemExit(f"--mode must be 'dataset' or 'dagger', got {command.mode!r}")
     if command.data is None:
         raise SystemExit("dataset mode needs --data DIR (from perceptive-biped collect)")
-    trainer = StudentTrainer(command.config, command.data, command.run_dir)
+    trainer = StudentTrainer(command.config, command.data, command.run_dir, resume=command.resume)
     rows = trainer.train(progress=not command.no_progress)
     print(json.dumps(rows[-1]))
     return rows

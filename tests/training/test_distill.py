@@ -56,6 +56,30 @@ def test_collect_and_distill_end_to_end_lowers_both_losses(tmp_path, tiny_teache
         collect(baseline, tmp_path / "data2", steps=8, num_envs=2, progress=False)
 
 
+def test_distillation_resumes_exactly(tmp_path, tiny_teacher):
+    teacher = tiny_teacher()
+    collect(teacher, tmp_path / "data", steps=48, num_envs=4, shard_steps=6, progress=False)
+    config = StudentTrainConfig(epochs=3, batch_size=2, learning_rate=1e-3, chunk_steps=4)
+    straight = StudentTrainer(config, tmp_path / "data", tmp_path / "straight")
+    straight_rows = straight.train(progress=False)
+    first = StudentTrainer(config, tmp_path / "data", tmp_path / "resumed")
+    first.train(epochs=2, progress=False)
+    # a row logged after the last checkpoint (killed before saving) must not survive the resume
+    with open(tmp_path / "resumed" / "progress.csv", "a") as handle:
+        handle.write(",".join(["3"] + ["0"] * (len(straight_rows[0]) - 1)) + "\n")
+    resumed = StudentTrainer(StudentTrainConfig(epochs=99), tmp_path / "data", tmp_path / "resumed", resume=True)
+    assert resumed.epoch == 2 and resumed.config == config  # the saved config wins
+    last = resumed.train(progress=False)
+    assert [row["epoch"] for row in last] == [3]
+    assert last[0]["train_loss"] == pytest.approx(straight_rows[-1]["train_loss"], rel=1e-5)
+    for name, value in straight.student.state_dict().items():
+        torch.testing.assert_close(resumed.student.state_dict()[name], value, rtol=1e-5, atol=1e-6)
+    epochs = [int(line.split(",")[0]) for line in (tmp_path / "resumed" / "progress.csv").read_text().splitlines()[1:]]
+    assert epochs == [1, 2, 3]
+    with pytest.raises(FileNotFoundError, match="names no checkpoint"):
+        StudentTrainer(config, tmp_path / "data", tmp_path / "nothing", resume=True)
+
+
 def test_dagger_mode_trains_on_student_rollouts_and_checkpoints(tmp_path, tiny_teacher):
     from perceptive_biped.training.distill import DaggerConfig, train_dagger
 

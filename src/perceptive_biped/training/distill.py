@@ -134,9 +134,16 @@ class StudentTrainConfig:
 class StudentTrainer:
     """Supervised distillation of the student on a collected dataset."""
 
-    def __init__(self, config: StudentTrainConfig, data_dir: Path, run_dir: Path):
-        self.config = config
+    def __init__(self, config: StudentTrainConfig, data_dir: Path, run_dir: Path, resume: bool = False):
+        """Load the dataset and build the student; ``resume`` continues ``run_dir``'s latest
+        checkpoint exactly (weights, optimizer, RNG states, epoch; its saved config wins)."""
         self.run_dir = Path(run_dir)
+        resume_from = ckpt.latest_checkpoint(self.run_dir) if resume else None
+        if resume and resume_from is None:
+            raise FileNotFoundError(f"--resume given but {self.run_dir}/checkpoints/latest names no checkpoint")
+        if resume_from is not None:
+            config = from_dict(StudentTrainConfig, ckpt.load_checkpoint(resume_from)["config"]["student_config"])
+        self.config = config
         self.train_data = EpisodeDataset(Path(data_dir) / "train")
         test_dir = Path(data_dir) / "test"
         self.test_data = EpisodeDataset(test_dir) if (test_dir / "index.json").exists() else None
@@ -149,6 +156,34 @@ class StudentTrainer:
         self.optimizer = torch.optim.Adam(self.student.parameters(), lr=config.learning_rate)
         self.epoch = 0
         self.wall_s = 0.0
+        if resume_from is not None:
+            self._restore(resume_from)
+
+    def _restore(self, directory: Path) -> None:
+        data = ckpt.load_checkpoint(directory, training_state=True)
+        if data["config"].get("kind") != "student" or data["config"].get("epoch") is None:
+            raise ckpt.CheckpointError(f"{directory} is not a dataset-mode student checkpoint")
+        ckpt.load_module_state(self.student, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
+        try:
+            self.optimizer.load_state_dict(data["optimizer"])
+        except (ValueError, KeyError) as err:
+            raise ckpt.CheckpointError(f"{directory}: optimizer state does not match the student: {err}") from err
+        torch.set_rng_state(data["rng_tensors"]["torch"])
+        state = data["json"]
+        self.epoch, self.wall_s = state["epoch"], state["wall_s"]
+        self.rng.bit_generator.state = state["numpy_rng"]
+        path = self.run_dir / "progress.csv"
+        if path.exists():  # drop rows of epochs after the checkpoint (a run killed between log and save)
+            with open(path, newline="") as handle:
+                rows = list(csv.DictReader(handle))
+            kept = [row for row in rows if int(row["epoch"]) <= self.epoch]
+            if rows and len(kept) != len(rows):
+                tmp = path.with_suffix(".tmp")
+                with open(tmp, "w", newline="") as handle:
+                    writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+                    writer.writeheader()
+                    writer.writerows(kept)
+                tmp.replace(path)
 
     def _losses(self, batch) -> dict[str, torch.Tensor]:
         outputs, _ = self.student(batch.proprioception, batch.noisy_heights)
@@ -180,13 +215,15 @@ class StudentTrainer:
         return directory
 
     def train(self, epochs: int | None = None, progress: bool = True) -> list[dict[str, float]]:
-        """Train for ``epochs`` (default: the config's); returns one log row per epoch."""
+        """Train ``epochs`` more epochs (default: up to the config's total, counting epochs done
+        before a resume); returns one log row per epoch trained now."""
         from tqdm import tqdm
 
         self.run_dir.mkdir(parents=True, exist_ok=True)
         ckpt.write_json_atomic(self.run_dir / "config.json", to_dict(self.config))
         rows = []
-        for _ in tqdm(range(epochs or self.config.epochs), desc="distill", unit="epoch", disable=not progress):
+        remaining = epochs if epochs is not None else max(0, self.config.epochs - self.epoch)
+        for _ in tqdm(range(remaining), desc="distill", unit="epoch", disable=not progress):
             start = time.perf_counter()
             sums, steps = {}, 0.0
             for batch in self.train_data.batches(self.config.batch_size, self.rng, self.config.chunk_steps):
