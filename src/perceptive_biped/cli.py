@@ -425,7 +425,8 @@ def run_evaluate(args: EvaluateArgs) -> dict:
 
 @dataclasses.dataclass
 class PlayArgs:
-    """Render a policy walking forward at 1 m/s over a terrain (offscreen: MP4 and/or filmstrip)."""
+    """Render a policy walking forward at 1 m/s over a terrain (offscreen: MP4 and/or filmstrip), or
+    steer it in MuJoCo's window with --interactive (w/s, a/d, q/e or the arrow/page keys; space stops)."""
 
     policy: str = "zero"
     """Checkpoint directory, or random / zero."""
@@ -443,14 +444,22 @@ class PlayArgs:
     """Benchmark terrain size [m]: step height, trench width or stair rise."""
     seed: int = 0
     """Seed of the terrain."""
+    interactive: bool = False
+    """Open MuJoCo's viewer (needs a display) and steer with the keyboard instead of rendering offscreen."""
 
 
 def run_play(args: PlayArgs) -> dict:
-    """Render and print a summary."""
+    """Render (or open the interactive viewer) and print a summary."""
     from perceptive_biped.evaluation.play import play
 
+    if args.interactive:
+        from perceptive_biped.evaluation.viewer import interactive
+
+        stats = dataclasses.asdict(interactive(args.policy, args.terrain, args.seed, args.size))
+        print(json.dumps(stats))
+        return stats
     if args.video is None and args.filmstrip is None:
-        raise SystemExit("give --video out.mp4 and/or --filmstrip out.png (the interactive viewer is not implemented yet)")
+        raise SystemExit("give --video out.mp4 and/or --filmstrip out.png, or --interactive for the keyboard viewer")
     result = play(args.policy, args.terrain, args.video, args.filmstrip, args.steps, args.show_heights, args.seed, args.size)
     print(json.dumps(result))
     return result

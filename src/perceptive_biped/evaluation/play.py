@@ -28,6 +28,25 @@ def terrain_heights(name: str, field, seed: int, size: float | None = None) -> n
     return generate_terrain(name, np.random.default_rng(seed), field, 1.0)
 
 
+def play_env(policy_spec: str, terrain: str, steps: int = 300, seed: int = 0, size: float | None = None):
+    """One evaluation env (2 kHz, no randomisation, nominal height noise) on ``terrain`` with
+    episodes of ``steps`` policy steps, and the loaded policy; clear errors for bad names."""
+    if terrain not in PLAY_TERRAINS:
+        raise ValueError(f"unknown terrain {terrain!r}; allowed: {PLAY_TERRAINS}")
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    policy = load_eval_policy(policy_spec, seed=seed)
+    groups = tuple(dict.fromkeys(policy.groups + ("proprioception", "heights") + (("noisy_heights",) if policy.kind == "student" else ())))
+    config = dataclasses.replace(
+        evaluation_env_config(1, seed, groups, num_threads=1),
+        episode_length_steps=steps,
+        height_noise=HeightNoiseConfig(forced_mode="nominal"),
+    )
+    env = CassieEnv(config, auto_reset=False)
+    env.set_terrain(np.array([0]), terrain_heights(terrain, config.model.height_field, seed, size)[None])
+    return env, policy
+
+
 def play(
     policy_spec: str,
     terrain: str = "flat",
@@ -47,19 +66,8 @@ def play(
     the height samples are drawn, coloured green (left) / red (right), or for students from
     green (sample within 2 cm of the truth) to magenta (≥ 20 cm off) by their noise.
     """
-    if terrain not in PLAY_TERRAINS:
-        raise ValueError(f"unknown terrain {terrain!r}; allowed: {PLAY_TERRAINS}")
-    if steps < 1:
-        raise ValueError(f"steps must be >= 1, got {steps}")
-    policy = load_eval_policy(policy_spec, seed=seed)
-    groups = tuple(dict.fromkeys(policy.groups + ("proprioception", "heights") + (("noisy_heights",) if policy.kind == "student" else ())))
-    config = dataclasses.replace(
-        evaluation_env_config(1, seed, groups, num_threads=1),
-        episode_length_steps=max(steps, 1),
-        height_noise=HeightNoiseConfig(forced_mode="nominal"),
-    )
-    env = CassieEnv(config, auto_reset=False)
-    env.set_terrain(np.array([0]), terrain_heights(terrain, config.model.height_field, seed, size)[None])
+    env, policy = play_env(policy_spec, terrain, steps, seed, size)
+    config = env.config
     from perceptive_biped.env.render import EnvRenderer
 
     render = render and (video is not None or filmstrip is not None)
