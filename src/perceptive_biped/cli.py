@@ -31,10 +31,11 @@ if TYPE_CHECKING:  # imported lazily at run time (tyro resolves them from this m
 
 @dataclasses.dataclass
 class DemoArgs:
-    """Walk a policy over every terrain type (MP4s + summary), or, without one, a random-action rollout."""
+    """Walk a policy over every terrain type (MP4s + summary), or roll out random actions."""
 
-    policy: Path | None = None
-    """Policy checkpoint to demonstrate; None runs the random-action rollout (no policy ships yet)."""
+    policy: str = "shipped"
+    """``shipped`` (the best policy in checkpoints/: student, else teacher, else flat_teacher), a
+    checkpoint directory, or ``random`` for a random-action rollout of the bare environment."""
     out: Path = Path("demo")
     """Directory for the per-terrain MP4s and summary.json (policy demo)."""
 
@@ -58,15 +59,20 @@ class DemoArgs:
 
 def run_policy_demo(args: DemoArgs) -> dict:
     """Walk ``args.policy`` forward over each terrain type, one MP4 each, and summarise."""
+    from tqdm import tqdm
+
     from perceptive_biped.evaluation.experiments import TERRAINS
     from perceptive_biped.evaluation.play import play
+    from perceptive_biped.evaluation.policies import shipped_policy
 
+    policy = shipped_policy() if args.policy == "shipped" else Path(args.policy)
+    print(f"demo: {policy} walking forward at 1 m/s for {args.steps} steps on each terrain")
     args.out.mkdir(parents=True, exist_ok=True)
     rows = {}
-    for terrain in TERRAINS:
-        result = play(str(args.policy), terrain, video=args.out / f"{terrain}.mp4", steps=args.steps, seed=args.seed, width=480, height=360)
+    for terrain in tqdm(TERRAINS, desc="demo", unit="terrain", leave=False):
+        result = play(str(policy), terrain, video=args.out / f"{terrain}.mp4", steps=args.steps, seed=args.seed, width=480, height=360)
         rows[terrain] = {"success": not result["fell"], "mean_speed_m_s": result["mean_speed_m_s"], "video": f"{terrain}.mp4"}
-    summary = {"policy": str(args.policy), "steps": args.steps, "terrains": rows}
+    summary = {"policy": str(policy), "steps": args.steps, "terrains": rows}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"{'terrain':>16} | success | speed [m/s]")
     for terrain, row in rows.items():
@@ -76,8 +82,8 @@ def run_policy_demo(args: DemoArgs) -> dict:
 
 
 def run_demo(args: DemoArgs) -> dict:
-    """Run the policy demo, or the random-action demo without a policy; returns the summary."""
-    if args.policy is not None:
+    """Run the policy demo, or the random-action rollout for ``--policy random``; returns the summary."""
+    if args.policy != "random":
         return run_policy_demo(args)
     import numpy as np
     import torch
@@ -114,7 +120,7 @@ def run_demo(args: DemoArgs) -> dict:
             frames.append(renderer.render())
     elapsed = time.perf_counter() - start
     summary = {
-        "policy": "random actions (no trained policy shipped yet)",
+        "policy": "random actions",
         "num_envs": args.num_envs,
         "policy_steps": args.steps,
         "simulated_s": args.steps * config.model.policy_dt_s,

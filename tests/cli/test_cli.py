@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_demo_rollout_reports_what_it_did(tmp_path, capsys):
-    summary = run_demo(DemoArgs(num_envs=2, steps=40, threads=1, json_out=tmp_path / "demo.json"))
+    summary = run_demo(DemoArgs(policy="random", num_envs=2, steps=40, threads=1, json_out=tmp_path / "demo.json"))
     assert summary["policy_steps"] == 40 and summary["simulated_s"] == 1.0
     assert summary["episodes_finished"] >= summary["falls"] >= 0
     assert json.loads((tmp_path / "demo.json").read_text())["num_envs"] == 2
@@ -93,10 +93,31 @@ def test_policy_demo_writes_a_video_per_terrain_and_a_summary(tmp_path, tiny_tea
 
     teacher = tiny_teacher()
     try:
-        summary = run_demo(DemoArgs(policy=teacher, out=tmp_path / "demo", steps=6))
+        summary = run_demo(DemoArgs(policy=str(teacher), out=tmp_path / "demo", steps=6))
     except Exception as err:  # no OpenGL backend
         pytest.skip(f"offscreen rendering unavailable: {err}")
     assert set(summary["terrains"]) == {"hills", "edges", "quantized_hills", "squares", "stairs", "flat"}
     for terrain in summary["terrains"]:
         assert (tmp_path / "demo" / f"{terrain}.mp4").stat().st_size > 1000
     assert json.loads((tmp_path / "demo" / "summary.json").read_text())["steps"] == 6
+
+
+def test_demo_picks_the_best_shipped_policy(tmp_path, monkeypatch, tiny_teacher):
+    import shutil
+
+    import pytest
+
+    from perceptive_biped.evaluation import policies
+    from perceptive_biped.training.checkpoint import CheckpointError
+
+    monkeypatch.setattr(policies, "shipped_checkpoint_dirs", lambda: [tmp_path / "none", tmp_path / "checkpoints"])
+    with pytest.raises(CheckpointError, match="no shipped policy"):
+        policies.shipped_policy()
+    teacher = tiny_teacher()
+    shutil.copytree(teacher, tmp_path / "checkpoints" / "flat_teacher")
+    assert policies.shipped_policy() == tmp_path / "checkpoints" / "flat_teacher"
+    shutil.copytree(teacher, tmp_path / "checkpoints" / "teacher")
+    assert policies.shipped_policy() == tmp_path / "checkpoints" / "teacher"
+    # the real repository ships at least the flat-ground teacher
+    monkeypatch.undo()
+    assert policies.shipped_policy().name in policies.SHIPPED_ORDER

@@ -10,6 +10,26 @@ from tensordict import TensorDict
 from perceptive_biped.training import checkpoint as ckpt
 
 BUILTIN = ("random", "zero")
+SHIPPED_ORDER = ("student", "teacher", "flat_teacher")
+"""Shipped checkpoints under ``checkpoints/``, best first (the demo picks the first present)."""
+
+
+def shipped_checkpoint_dirs() -> list[Path]:
+    """Where shipped checkpoints are looked for: the repository next to this source tree (an
+    editable install from a clone), then ``./checkpoints``."""
+    repo = Path(__file__).resolve().parents[3] / "checkpoints"
+    here = Path.cwd() / "checkpoints"
+    return [repo] if repo.resolve() == here.resolve() else [repo, here]
+
+
+def shipped_policy() -> Path:
+    """The best shipped policy checkpoint (``SHIPPED_ORDER``); clear error when none is found."""
+    for name in SHIPPED_ORDER:
+        for root in shipped_checkpoint_dirs():
+            if (root / name / ckpt.CONFIG_FILE).exists():
+                return root / name
+    searched = [str(root) for root in shipped_checkpoint_dirs()]
+    raise ckpt.CheckpointError(f"no shipped policy {SHIPPED_ORDER} found under {searched}; pass --policy CKPT or --policy random")
 
 
 class EvalPolicy:
