@@ -6,6 +6,7 @@
     over all envs. Prints one JSON object.
 
     python benchmarks/env_throughput.py --num-envs 64 --sim-hz 2000 --threads 2 --seconds 10
+    python benchmarks/env_throughput.py --sim-backend warp --device cuda --num-envs 4096 --field-half-extent 4
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 
 from perceptive_biped.env import CassieEnv, EnvConfig
 from perceptive_biped.robot import CassieModelConfig
+from perceptive_biped.robot.cassie import HeightFieldConfig
 from perceptive_biped.terrain.curriculum import TerrainConfig
 
 
@@ -49,6 +51,9 @@ def main() -> None:
         default=None,
         help="regenerate training terrain at every reset at this fixed difficulty (default: flat ground)",
     )
+    parser.add_argument("--sim-backend", choices=("mujoco", "warp"), default="mujoco")
+    parser.add_argument("--device", default="cpu", help="torch device of the env (cuda for --sim-backend warp on a GPU)")
+    parser.add_argument("--field-half-extent", type=float, default=8.0, help="per-env terrain half size [m] (Warp tiles cost memory)")
     args = parser.parse_args()
 
     torch.set_num_threads(1)  # the env's torch ops are tiny; leave the cores to MuJoCo's threads
@@ -56,7 +61,9 @@ def main() -> None:
         num_envs=args.num_envs,
         num_threads=args.threads,
         seed=args.seed,
-        model=CassieModelConfig(sim_hz=args.sim_hz),
+        model=CassieModelConfig(sim_hz=args.sim_hz, height_field=HeightFieldConfig(half_extent_m=args.field_half_extent)),
+        sim_backend=args.sim_backend,
+        device=args.device,
         observation_groups=tuple(g.strip() for g in args.groups.split(",") if g.strip()),
         terrain=TerrainConfig(enabled=False)
         if args.terrain_difficulty is None
@@ -66,7 +73,7 @@ def main() -> None:
     generator = torch.Generator().manual_seed(args.seed)
 
     def env_step() -> None:
-        env.step(torch.randn(env.num_envs, env.num_actions, generator=generator) * 0.2)
+        env.step((torch.randn(env.num_envs, env.num_actions, generator=generator) * 0.2).to(env.device))
 
     # contact-rich states (fallen robots) step slower than standing ones: alternate short
     # chunks that both start from a fresh reset, so both paths see the same kind of states
@@ -106,7 +113,9 @@ def main() -> None:
                 "num_envs": args.num_envs,
                 "sim_hz": args.sim_hz,
                 "substeps": config.model.substeps,
-                "threads": env.physics.num_threads,
+                "threads": getattr(env.physics, "num_threads", None),
+                "sim_backend": args.sim_backend,
+                "device": args.device,
                 "observation_groups": list(config.observation_groups),
                 "terrain_difficulty": args.terrain_difficulty,
                 "seconds_each": args.seconds,

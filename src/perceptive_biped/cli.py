@@ -266,13 +266,27 @@ class CollectArgs:
     """Size of the test split relative to steps."""
     threads: int = 0
     """MuJoCo C threads (0 = all cores)."""
+    sim_backend: str = "mujoco"
+    """Physics: mujoco (C, CPU threads) or warp (MuJoCo Warp; with --device cuda)."""
+    device: str = "cpu"
+    """Torch device of the envs and the teacher."""
 
 
 def run_collect(args: CollectArgs) -> dict:
     """Collect and print the steps written per split."""
     from perceptive_biped.training.distill import collect
 
-    written = collect(args.teacher, args.out, args.steps, num_envs=args.num_envs, seed=args.seed, test_fraction=args.test_fraction, num_threads=args.threads)
+    written = collect(
+        args.teacher,
+        args.out,
+        args.steps,
+        num_envs=args.num_envs,
+        seed=args.seed,
+        test_fraction=args.test_fraction,
+        num_threads=args.threads,
+        sim_backend=args.sim_backend,
+        device=args.device,
+    )
     print(json.dumps(written))
     return written
 
@@ -405,6 +419,10 @@ class EvaluateArgs:
     """Seed of terrains and domain randomisation."""
     out: Path = Path("evaluation")
     """Output directory."""
+    sim_backend: str = "mujoco"
+    """Physics: mujoco (C, CPU threads) or warp (MuJoCo Warp; with --device cuda)."""
+    device: str = "cpu"
+    """Torch device of the envs and policies (cuda for the warp backend on a GPU)."""
 
 
 def run_evaluate(args: EvaluateArgs) -> dict:
@@ -421,7 +439,7 @@ def run_evaluate(args: EvaluateArgs) -> dict:
     names = EXPERIMENTS if args.experiment == "all" else (args.experiment,)
     results = {}
     for name in names:
-        results[name] = run_experiment(name, policies, args.episodes, args.seed)
+        results[name] = run_experiment(name, policies, args.episodes, args.seed, args.sim_backend, args.device)
         for path in write_outputs(results[name], args.out):
             print(path)
     if args.experiment == "all":

@@ -54,7 +54,7 @@ def test_viewer_loop_applies_the_keyboard_command_and_mirrors_the_state():
     assert stats.steps == 10 and viewer.synced == 10
     assert stats.resets == 2  # 4-step episodes: reset after steps 4 and 8
     assert viewer.hfields == [visual.indices.terrain_hfield]
-    np.testing.assert_array_equal(visual.model.hfield_data, env.physics.models[0].hfield_data)
+    np.testing.assert_array_equal(visual.model.hfield_data, env.physics.terrain_data(0))
     np.testing.assert_allclose(env.commands[0].numpy(), [0.5, -0.1, 0.3], rtol=1e-6)
     np.testing.assert_array_equal(data.qpos, np.asarray(env.physics.qpos[0]))
     assert run_viewer_loop(FakeViewer(100), env, policy, keys, visual.model, data, 0, max_steps=3, realtime=False).steps == 3

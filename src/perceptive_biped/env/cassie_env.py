@@ -37,7 +37,7 @@ from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD,
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 from perceptive_biped.sensing.heights import FootHeightSampler
 from perceptive_biped.sensing.noise import HeightNoise
-from perceptive_biped.sim.batched import BatchedPhysics, as_env_ids
+from perceptive_biped.sim.batched import as_env_ids, make_physics
 from perceptive_biped.terrain.curriculum import TerrainCurriculum
 from perceptive_biped.terrain.field import TerrainHeights
 from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
@@ -114,7 +114,7 @@ class CassieEnv:
         self.max_episode_length = config.episode_length_steps
         self.policy_dt_s = config.model.policy_dt_s
         self.cassie = CassieModel(config.model, visual=False)
-        self.physics = BatchedPhysics(self.cassie, config.num_envs, config.num_threads)
+        self.physics = make_physics(self.cassie, config.num_envs, config.sim_backend, config.num_threads, config.device)
         self.terrain = TerrainHeights(config.num_envs, config.model.height_field, self.device)
         self.height_sampler = FootHeightSampler(self.terrain)
         self.curriculum = TerrainCurriculum(config.terrain, config.num_envs, self.device)
@@ -193,7 +193,8 @@ class CassieEnv:
         """
         actions = self._check_actions(actions)
         targets = actions * self.action_scale + self.neutral_targets
-        self._views["ctrl"].copy_(torch.clamp(targets, self.target_low, self.target_high).cpu())
+        ctrl = self._views["ctrl"]
+        ctrl.copy_(torch.clamp(targets, self.target_low, self.target_high).to(ctrl.device, ctrl.dtype))
         self.previous_targets, self.targets = self.targets, targets
 
         diverged_np = self.physics.step()
@@ -325,9 +326,10 @@ class CassieEnv:
 
     def _read_state(self) -> CassieState:
         v = self._views
-        qpos = v["qpos"].to(self.device, torch.float32)
-        qvel = v["qvel"].to(self.device, torch.float32)
-        sensors = v["sensordata"].to(self.device, torch.float32)
+        # copies: the physics buffers change at the next step (float32 Warp buffers would alias)
+        qpos = v["qpos"].to(self.device, torch.float32, copy=True)
+        qvel = v["qvel"].to(self.device, torch.float32, copy=True)
+        sensors = v["sensordata"].to(self.device, torch.float32, copy=True)
         quat = qpos[:, 3:7]
         return CassieState(
             base_pos=qpos[:, :3],
@@ -343,7 +345,7 @@ class CassieEnv:
             foot_pos=sensors[:, self._foot_pos_idx],
             foot_lin_vel=sensors[:, self._foot_vel_idx],
             foot_axis=sensors[:, self._foot_axis_idx],
-            torque=v["actuator_force"].to(self.device, torch.float32),
+            torque=v["actuator_force"].to(self.device, torch.float32, copy=True),
             yaw=yaw_from_quat(quat),
             pelvis_height=qpos[:, 2] - self.terrain.height_at(qpos[:, None, :2])[:, 0],
         )

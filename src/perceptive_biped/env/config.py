@@ -160,6 +160,8 @@ class EnvConfig:
         seed: seeds every random draw of the env (commands, randomisation, resets).
         device: torch device of the env logic and returned tensors.
         num_threads: MuJoCo C threads (0 = all cores).
+        sim_backend: ``mujoco`` (C MuJoCo on CPU threads) or ``warp`` (MuJoCo Warp on ``device``:
+            a GPU, or Warp's CPU device for tests).
         episode_length_steps: policy steps per episode before a (bootstrapped) time-out.
         gait_period_steps: gait-clock period in policy steps (28 = 0.7 s at 40 Hz).
         stance_ratio: fraction of the gait period each foot is in stance.
@@ -181,6 +183,7 @@ class EnvConfig:
     seed: int = 0
     device: str = "cpu"
     num_threads: int = 0
+    sim_backend: str = "mujoco"
     episode_length_steps: int = 300
     gait_period_steps: int = 28
     stance_ratio: float = 0.6
@@ -199,6 +202,8 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.num_threads must be >= 0 (0 = all cores), got {self.num_threads!r}")
         if not isinstance(self.seed, int):
             raise ValueError(f"EnvConfig.seed must be an integer, got {self.seed!r}")
+        if self.sim_backend not in ("mujoco", "warp"):
+            raise ValueError(f"EnvConfig.sim_backend must be 'mujoco' or 'warp', got {self.sim_backend!r}")
         _check_range("EnvConfig", "stance_ratio", self.stance_ratio, 0.0, 1.0)
         _check_range("EnvConfig", "gait_clock_factor", self.gait_clock_factor, 0.0, 1.0)
         if not 0 <= self.min_pelvis_height_m < self.max_pelvis_height_m:

@@ -35,14 +35,13 @@ class EnvRenderer:
         """The current frame of the tracked env, optionally with sphere ``markers``
         (positions (K, 3) [m, world], colours (K, 4) RGBA)."""
         physics, i = self.env.physics, self.env_index
-        terrain = physics.models[i].hfield_data
+        terrain = physics.terrain_data(i)
         if self._hfield_version is None or not np.array_equal(self._hfield_version, terrain):
             self.model.hfield_data[:] = terrain
             self._hfield_version = terrain.copy()
             if self.renderer._mjr_context is not None:
                 mujoco.mjr_uploadHField(self.model, self.renderer._mjr_context, self.visual.indices.terrain_hfield)
-        self.data.qpos[:] = physics.qpos[i]
-        self.data.qvel[:] = physics.qvel[i]
+        self.data.qpos[:], self.data.qvel[:] = physics.env_state(i)
         mujoco.mj_forward(self.model, self.data)
         self.renderer.update_scene(self.data, camera=self.camera)
         if markers is not None:

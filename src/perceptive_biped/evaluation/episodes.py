@@ -71,16 +71,21 @@ def evaluation_env_config(
     sim_hz: float = 2000.0,
     num_threads: int = 0,
     randomize: bool = False,
+    sim_backend: str = "mujoco",
+    device: str = "cpu",
 ) -> EnvConfig:
     """Env config for evaluation: forward 1 m/s, 2 kHz physics, a ±11 m field, flat until set.
 
     Without randomisation every episode on the same terrain is the same simulation; ``randomize``
     draws masses, damping and friction per episode from ``seed`` so episodes differ.
+    ``sim_backend``/``device`` pick the physics (``mujoco`` on CPU, or ``warp`` on a GPU).
     """
     return EnvConfig(
         num_envs=episodes,
         seed=seed,
         num_threads=num_threads,
+        sim_backend=sim_backend,
+        device=device,
         model=CassieModelConfig(sim_hz=sim_hz, height_field=EVALUATION_FIELD),
         commands=FORWARD_ONLY,
         randomization=DomainRandomizationConfig(enabled=randomize),
@@ -108,26 +113,28 @@ def run_episodes(
     if heights_m is not None:
         heights = np.asarray(heights_m)
         env.set_terrain(np.arange(n), heights if heights.ndim == 3 else np.repeat(heights[None], n, axis=0))
+    policy.to(env.device)
     obs = env.reset()
     policy.reset(n)
-    alive = torch.ones(n, dtype=torch.bool)
-    failed = torch.zeros(n, dtype=torch.bool)
-    speed_sum = torch.zeros(n)
-    torque_sum = torch.zeros(n)
-    steps = torch.zeros(n)
+    device = env.device
+    alive = torch.ones(n, dtype=torch.bool, device=device)
+    failed = torch.zeros(n, dtype=torch.bool, device=device)
+    speed_sum = torch.zeros(n, device=device)
+    torque_sum = torch.zeros(n, device=device)
+    steps = torch.zeros(n, device=device)
     trace = {"commanded": [], "actual": [], "alive": []}
     for t in range(env.max_episode_length):
         if command_profile is not None:
-            env.commands[:] = torch.as_tensor(command_profile[t], dtype=torch.float32)
+            env.commands[:] = torch.as_tensor(command_profile[t], dtype=torch.float32, device=device)
             obs = env.get_observations()  # the policy sees the new command
         commanded = env.commands.clone()
         actions = policy.act(obs)
         obs, _, dones, extras = env.step(actions)
         if record:
             actual = torch.stack([env.state.base_lin_vel_world[:, 0], env.state.base_lin_vel_world[:, 1], env.state.base_ang_vel[:, 2]], -1)
-            trace["commanded"].append(commanded.numpy())
-            trace["actual"].append(actual.numpy())
-            trace["alive"].append(alive.numpy().copy())
+            trace["commanded"].append(commanded.cpu().numpy())
+            trace["actual"].append(actual.cpu().numpy())
+            trace["alive"].append(alive.cpu().numpy().copy())
         speed_sum += torch.where(alive, env.state.base_lin_vel_world[:, 0], 0.0)
         torque_sum += torch.where(alive, env.state.torque.abs().mean(-1), 0.0)
         steps += alive.float()
@@ -137,13 +144,13 @@ def run_episodes(
             break
     passed = None
     if far_edge_x_m is not None:
-        passed = (~failed & (env.state.base_pos[:, 0] > far_edge_x_m)).numpy()
+        passed = (~failed & (env.state.base_pos[:, 0] > far_edge_x_m)).cpu().numpy()
     results = EpisodeResults(
-        success=(~failed).numpy(),
+        success=(~failed).cpu().numpy(),
         passed=passed,
-        mean_speed=(speed_sum / steps.clamp(min=1)).numpy(),
-        mean_abs_torque=(torque_sum / steps.clamp(min=1)).numpy(),
-        length_steps=steps.numpy(),
+        mean_speed=(speed_sum / steps.clamp(min=1)).cpu().numpy(),
+        mean_abs_torque=(torque_sum / steps.clamp(min=1)).cpu().numpy(),
+        length_steps=steps.cpu().numpy(),
     )
     if record:
         results.trace = {k: np.stack(v) for k, v in trace.items()}

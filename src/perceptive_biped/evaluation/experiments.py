@@ -45,9 +45,11 @@ def command_profile(axis: str, steps: int = 300) -> np.ndarray:
     return profile
 
 
-def _env_for(policy: EvalPolicy, episodes: int, seed: int, mode: str = "nominal", extra_groups: tuple[str, ...] = ()) -> CassieEnv:
+def _env_for(
+    policy: EvalPolicy, episodes: int, seed: int, mode: str = "nominal", extra_groups: tuple[str, ...] = (), sim: tuple[str, str] = ("mujoco", "cpu")
+) -> CassieEnv:
     groups = tuple(dict.fromkeys(policy.groups + ("proprioception",) + extra_groups))
-    config = evaluation_env_config(episodes, seed, groups, randomize=True)
+    config = evaluation_env_config(episodes, seed, groups, randomize=True, sim_backend=sim[0], device=sim[1])
     if "noisy_heights" in groups:
         config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))
     return CassieEnv(config, auto_reset=False)
@@ -58,8 +60,12 @@ def _row(policy: EvalPolicy, condition, results) -> dict:
     return {"policy": policy.name, "kind": policy.kind, "condition": condition, "pass_rate": None, "pass_sem": None, **summary}
 
 
-def run_experiment(name: str, policies: list[EvalPolicy], episodes: int = 100, seed: int = 0) -> dict:
-    """Run experiment ``name`` for every policy; returns ``{"results": rows, ...}``."""
+def run_experiment(
+    name: str, policies: list[EvalPolicy], episodes: int = 100, seed: int = 0, sim_backend: str = "mujoco", device: str = "cpu"
+) -> dict:
+    """Run experiment ``name`` for every policy on ``sim_backend`` physics with env and policy on
+    ``device``; returns ``{"results": rows, ...}``."""
+    sim = (sim_backend, device)
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; allowed: {EXPERIMENTS + ('all',)}")
     if episodes < 2:
@@ -70,9 +76,9 @@ def run_experiment(name: str, policies: list[EvalPolicy], episodes: int = 100, s
         if name == "denoise":
             if policy.kind != "student":
                 continue
-            extra.setdefault("denoise", {})[policy.name] = _denoise(policy, episodes, seed)
+            extra.setdefault("denoise", {})[policy.name] = _denoise(policy, episodes, seed, sim)
             continue
-        env = _env_for(policy, episodes, seed)
+        env = _env_for(policy, episodes, seed, sim=sim)
         field = env.config.model.height_field
         if name == "terrain":
             for terrain in TERRAINS:
@@ -103,11 +109,12 @@ def run_experiment(name: str, policies: list[EvalPolicy], episodes: int = 100, s
     return {"experiment": name, "episodes": episodes, "seed": seed, "wall_s": round(time.perf_counter() - start, 1), "results": rows, **extra}
 
 
-def _denoise(policy: EvalPolicy, episodes: int, seed: int) -> dict:
+def _denoise(policy: EvalPolicy, episodes: int, seed: int, sim: tuple[str, str] = ("mujoco", "cpu")) -> dict:
     """Noisy vs reconstructed vs clean heights along a stair descent, and the error per noise mode."""
     out = {"error_per_mode_m": {}}
     for mode in NOISE_MODES:
-        env = _env_for(policy, episodes, seed, mode, extra_groups=("heights",))
+        env = _env_for(policy, episodes, seed, mode, extra_groups=("heights",), sim=sim)
+        policy.to(env.device)
         terrain = stair_descent_terrain(0.12, env.config.model.height_field)
         env.set_terrain(np.arange(episodes), np.repeat(terrain.heights[None], episodes, 0))
         obs = env.reset()
@@ -116,8 +123,8 @@ def _denoise(policy: EvalPolicy, episodes: int, seed: int) -> dict:
         alive = np.ones(episodes, bool)
         for _ in range(env.max_episode_length):
             actions = policy.act(obs)
-            reconstruction = policy.last_outputs["reconstruction"].numpy()
-            clean = obs["heights"].numpy()
+            reconstruction = policy.last_outputs["reconstruction"].cpu().numpy()
+            clean = obs["heights"].cpu().numpy()
             errors.append(np.sqrt(((reconstruction - clean) ** 2).mean(-1))[alive])
             if mode == "nominal":
                 point = 2  # the left foot's inner-ring sample straight ahead
@@ -125,7 +132,7 @@ def _denoise(policy: EvalPolicy, episodes: int, seed: int) -> dict:
                 series["reconstruction"].append(float(reconstruction[0, point]))
                 series["clean"].append(float(clean[0, point]))
             obs, _, dones, _ = env.step(actions)
-            alive &= ~dones.numpy()
+            alive &= ~dones.cpu().numpy()
             if not alive.any():
                 break
         out["error_per_mode_m"][mode] = float(np.concatenate(errors).mean())

@@ -44,6 +44,14 @@ class EvalPolicy:
     def __init__(self, name: str, kind: str, groups: tuple[str, ...], model: torch.nn.Module | None = None, seed: int = 0):
         self.name, self.kind, self.groups, self.model = name, kind, groups, model
         self._generator = torch.Generator().manual_seed(seed)
+        self.device = torch.device("cpu")
+
+    def to(self, device: torch.device | str) -> "EvalPolicy":
+        """Run the policy on ``device`` (the env's); returns self."""
+        self.device = torch.device(device)
+        if self.model is not None:
+            self.model.to(self.device)
+        return self
 
     def reset(self, num_envs: int) -> None:
         """Fresh recurrent state for ``num_envs`` envs."""
@@ -65,9 +73,9 @@ class EvalPolicy:
         """Actions (N, 10) for observations of every env."""
         n = obs.batch_size[0]
         if self.kind == "zero":
-            return torch.zeros(n, 10)
+            return torch.zeros(n, 10, device=self.device)
         if self.kind == "random":
-            return torch.randn(n, 10, generator=self._generator) * 0.3
+            return (torch.randn(n, 10, generator=self._generator) * 0.3).to(self.device)
         return self.model(obs)
 
 

@@ -99,7 +99,7 @@ def run_viewer_loop(
     (None: until the window closes); ``realtime`` paces steps to the policy period [s].
     """
     stats = ViewerStats()
-    model.hfield_data[:] = env.physics.models[0].hfield_data
+    model.hfield_data[:] = env.physics.terrain_data(0)
     viewer.update_hfield(hfield_id)
     obs = env.reset()
     policy.reset(1)
@@ -116,8 +116,7 @@ def run_viewer_loop(
             obs = env.reset()
             policy.reset(1)
         with viewer.lock():
-            data.qpos[:] = env.physics.qpos[0]
-            data.qvel[:] = env.physics.qvel[0]
+            data.qpos[:], data.qvel[:] = env.physics.env_state(0)
             mujoco.mj_forward(model, data)
         viewer.sync()
         if realtime:

@@ -59,6 +59,12 @@ class PhysicsBackend(Protocol):
     def torch_views(self, device: torch.device) -> dict[str, torch.Tensor]:
         """State arrays as torch tensors (zero-copy where the device allows)."""
 
+    def terrain_data(self, env: int) -> np.ndarray:
+        """One env's ``hfield_data`` (0…1, flattened rows × cols)."""
+
+    def env_state(self, env: int) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of one env's qpos and qvel (env frame)."""
+
 
 def as_env_ids(env_ids: np.ndarray | torch.Tensor, num_envs: int) -> np.ndarray:
     """Env indices (array, list or tensor) as a flat int64 array; IndexError outside [0, num_envs)."""
@@ -235,6 +241,14 @@ class BatchedPhysics:
             views = {k: v.to(device) for k, v in views.items()}
         return views
 
+    def terrain_data(self, env: int) -> np.ndarray:
+        """The env's ``hfield_data`` (rows × cols, 0…1, flattened)."""
+        return self.models[int(self._check_ids([env])[0])].hfield_data
+
+    def env_state(self, env: int) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of one env's ``qpos`` [m, quat, rad] and ``qvel`` [m/s, rad/s]."""
+        return self.qpos[env].copy(), self.qvel[env].copy()
+
     def get_data(self, env: int) -> mujoco.MjData:
         """A materialised MjData of one env (for rendering or inspection)."""
         data = mujoco.MjData(self.models[env])
@@ -246,3 +260,19 @@ class BatchedPhysics:
 
     def _check_ids(self, env_ids: np.ndarray) -> np.ndarray:
         return as_env_ids(env_ids, self.num_envs)
+
+
+SIM_BACKENDS = ("mujoco", "warp")
+"""Physics backends: MuJoCo's C engine on CPU threads, or MuJoCo Warp (GPU; CPU for tests)."""
+
+
+def make_physics(cassie: CassieModel, num_envs: int, backend: str = "mujoco", num_threads: int = 0, device: str = "cpu") -> PhysicsBackend:
+    """The batched physics of ``backend`` (``SIM_BACKENDS``): C MuJoCo on ``num_threads`` threads,
+    or MuJoCo Warp on the Warp device matching torch ``device``."""
+    if backend == "mujoco":
+        return BatchedPhysics(cassie, num_envs, num_threads)
+    if backend == "warp":
+        from perceptive_biped.sim.warp_backend import WarpPhysics
+
+        return WarpPhysics(cassie, num_envs, device)
+    raise ValueError(f"unknown physics backend {backend!r}; allowed: {SIM_BACKENDS}")

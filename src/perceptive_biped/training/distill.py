@@ -37,14 +37,19 @@ STUDENT_TERRAINS = TerrainConfig(
 )
 
 
-def collection_env_config(teacher_config: dict, num_envs: int, seed: int, num_threads: int = 0) -> EnvConfig:
-    """The teacher's env with the student terrain mix, noise and all three height groups."""
+def collection_env_config(
+    teacher_config: dict, num_envs: int, seed: int, num_threads: int = 0, sim_backend: str = "mujoco", device: str = "cpu"
+) -> EnvConfig:
+    """The teacher's env with the student terrain mix, noise and all three height groups, on
+    ``sim_backend`` physics with the env on ``device``."""
     train = from_dict(TrainConfig, teacher_config["train_config"])
     return dataclasses.replace(
         train.env,
         num_envs=num_envs,
         seed=seed,
         num_threads=num_threads,
+        sim_backend=sim_backend,
+        device=device,
         terrain=STUDENT_TERRAINS,
         observation_groups=("proprioception", "heights", "noisy_heights"),
     )
@@ -60,8 +65,13 @@ def collect(
     test_fraction: float = 0.2,
     num_threads: int = 0,
     progress: bool = True,
+    sim_backend: str = "mujoco",
+    device: str = "cpu",
 ) -> dict[str, int]:
-    """Collect ``steps`` training and ``test_fraction``·``steps`` test env steps; returns steps per split."""
+    """Collect ``steps`` training and ``test_fraction``·``steps`` test env steps; returns steps per split.
+
+    ``sim_backend``/``device`` choose the physics and where env and teacher run (``warp``/``cuda``
+    on a GPU); the dataset is the same either way (float32 arrays on disk)."""
     from tqdm import tqdm
 
     from perceptive_biped.training.trainer import load_policy
@@ -82,8 +92,9 @@ def collect(
     for split, split_steps, split_seed in (("train", steps, seed), ("test", int(round(test_fraction * steps)), seed + 1)):
         if split_steps == 0:
             continue
-        env_config = collection_env_config(config, num_envs, split_seed, num_threads)
+        env_config = collection_env_config(config, num_envs, split_seed, num_threads, sim_backend, device)
         env = CassieEnv(env_config)
+        actor.to(env.device)
         writer = DatasetWriter(Path(out_dir) / split, {**metadata, "env": to_dict(env_config)})
         obs = env.reset()
         actor.reset()
@@ -97,11 +108,11 @@ def collect(
                 for _ in range(length):
                     actions = actor(TensorDict({g: obs[g] for g in ("proprioception", "heights")}, batch_size=[num_envs]))
                     for group in ("proprioception", "noisy_heights", "heights"):
-                        arrays[group].append(obs[group].numpy())
-                    arrays["teacher_actions"].append(actions.numpy())
+                        arrays[group].append(obs[group].cpu().numpy())
+                    arrays["teacher_actions"].append(actions.cpu().numpy())
                     obs, _, dones, _ = env.step(actions)
                     actor.reset(dones.long())
-                    done_flags.append(dones.numpy())
+                    done_flags.append(dones.cpu().numpy())
             writer.add_shard({k: np.stack(v) for k, v in arrays.items()}, np.stack(done_flags))
             total += length * num_envs
             bar.update(length * num_envs)
