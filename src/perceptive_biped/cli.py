@@ -292,15 +292,23 @@ def run_collect(args: CollectArgs) -> dict:
 
 
 def run_train_student(argv: list[str]):
-    """``perceptive-biped train student --data DIR --run-dir DIR [--config.epochs N ...]``."""
-    from perceptive_biped.training.distill import DaggerConfig, StudentTrainConfig, StudentTrainer, train_dagger
+    """``perceptive-biped train student --data DIR --run-dir DIR [--preset default|paper] [--config.epochs N ...]``."""
+    from perceptive_biped.training.distill import STUDENT_PRESETS, DaggerConfig, StudentTrainConfig, StudentTrainer, student_preset, train_dagger
 
     globals()["StudentTrainConfig"], globals()["DaggerConfig"] = StudentTrainConfig, DaggerConfig
+    argv = list(argv)
+    preset_name = "default"
+    if "--preset" in argv:
+        index = argv.index("--preset")
+        if index + 1 >= len(argv) or argv[index + 1] not in STUDENT_PRESETS:
+            raise SystemExit(f"--preset must be one of {STUDENT_PRESETS}")
+        preset_name = argv[index + 1]
+        del argv[index : index + 2]
     command = tyro.cli(
         StudentCommand,
         args=argv,
         prog="perceptive-biped train student",
-        default=StudentCommand(config=StudentTrainConfig(), dagger=DaggerConfig()),
+        default=StudentCommand(config=student_preset(preset_name), dagger=DaggerConfig()),
     )
     if command.mode == "dagger":
         if command.teacher is None:

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset, segments_of
-from perceptive_biped.training.distill import StudentTrainConfig, StudentTrainer, collect, load_student
+from perceptive_biped.training.distill import StudentTrainConfig, StudentTrainer, collect, load_student, student_preset
 
 
 def test_dataset_round_trip_preserves_values_and_episode_boundaries(tmp_path):
@@ -90,3 +90,11 @@ def test_dagger_mode_trains_on_student_rollouts_and_checkpoints(tmp_path, tiny_t
     assert rows[-1]["loss"] < rows[0]["loss"]
     student, saved = load_student(tmp_path / "dagger" / "checkpoints" / "steps_000000240")
     assert saved["env_steps"] == 240
+
+
+def test_student_presets():
+    paper, default = student_preset("paper"), student_preset("default")
+    assert (paper.batch_size, paper.learning_rate, paper.epochs, paper.chunk_steps) == (12, 1e-3, 100, None)
+    assert default.chunk_steps is not None and default.epochs < paper.epochs
+    with pytest.raises(ValueError, match="unknown student preset"):
+        student_preset("fastest")

@@ -142,6 +142,24 @@ class StudentTrainConfig:
             raise ValueError(f"chunk_steps must be >= 1 or None, got {self.chunk_steps}")
 
 
+STUDENT_PRESETS = ("paper", "default")
+
+
+def student_preset(name: str) -> StudentTrainConfig:
+    """Distillation hyperparameters by name.
+
+    * ``paper``: whole-episode sequences, 12 per batch, Adam 1e-3, 100 epochs (the reference's).
+    * ``default``: 64-step chunks, 32 per batch, Adam 1e-3, 30 epochs — shorter sequences run the
+      recurrent layers over fewer steps per batch and give more updates per epoch
+      (``benchmarks/distill_presets.py`` compares the two; numbers in README.md).
+    """
+    if name == "paper":
+        return StudentTrainConfig()
+    if name == "default":
+        return StudentTrainConfig(epochs=30, batch_size=32, chunk_steps=64)
+    raise ValueError(f"unknown student preset {name!r}; allowed: {STUDENT_PRESETS}")
+
+
 class StudentTrainer:
     """Supervised distillation of the student on a collected dataset."""
 
@@ -201,10 +219,11 @@ class StudentTrainer:
         return distillation_loss(outputs, batch.teacher_actions, batch.heights, batch.mask, self.config.reconstruction_weight)
 
     def evaluate(self, dataset: EpisodeDataset) -> dict[str, float]:
-        """Step-weighted mean losses over a dataset."""
+        """Step-weighted mean losses over a dataset, on whole episode segments from a zero state
+        (as the student runs when deployed), whatever ``chunk_steps`` training uses."""
         sums, steps = {}, 0.0
         with torch.no_grad():
-            for batch in dataset.batches(self.config.batch_size, chunk_steps=self.config.chunk_steps):
+            for batch in dataset.batches(max(self.config.batch_size, 32)):
                 weight = float(batch.mask.sum())
                 for key, value in self._losses(batch).items():
                     sums[key] = sums.get(key, 0.0) + float(value) * weight
