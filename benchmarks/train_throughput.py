@@ -37,13 +37,17 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=0)
     parser.add_argument("--critic", choices=("recurrent", "asymmetric"), default=None)
     parser.add_argument("--torch-threads", type=int, default=0, help="PPO update threads (0 = torch default)")
+    parser.add_argument("--sim-backend", choices=("mujoco", "warp"), default="mujoco")
+    parser.add_argument("--device", default="cpu", help="torch device of envs and PPO (cuda with --sim-backend warp)")
     args = parser.parse_args()
 
     config = preset(args.preset, args.policy)
     model = config.env.model if args.sim_hz is None else CassieModelConfig(sim_hz=args.sim_hz)
-    env = dataclasses.replace(config.env, model=model, num_threads=args.threads, num_envs=args.num_envs or config.env.num_envs)
+    env = dataclasses.replace(
+        config.env, model=model, num_threads=args.threads, num_envs=args.num_envs or config.env.num_envs, sim_backend=args.sim_backend
+    )
     config = dataclasses.replace(
-        config, env=env, critic=args.critic or config.critic, checkpoint_minutes=1e6, torch_threads=args.torch_threads
+        config, env=env, critic=args.critic or config.critic, checkpoint_minutes=1e6, torch_threads=args.torch_threads, device=args.device
     )
 
     with tempfile.TemporaryDirectory() as run_dir:
@@ -76,7 +80,9 @@ def main() -> None:
                 "policy": args.policy,
                 "critic": config.critic,
                 "num_envs": env.num_envs,
-                "threads": physics.num_threads,
+                "threads": getattr(physics, "num_threads", None),
+                "sim_backend": args.sim_backend,
+                "device": args.device,
                 "torch_threads": torch.get_num_threads(),
                 "iterations": trainer.iteration,
                 "steps_per_iteration": trainer.steps_per_iteration,
