@@ -189,6 +189,33 @@ def test_periodic_evaluation_keeps_the_best_checkpoint(tmp_path):
     assert ckpt.latest_checkpoint(tmp_path).name == "iter_000002"  # best does not move latest
 
 
+def test_a_failing_evaluation_does_not_stop_training(tmp_path, monkeypatch):
+    config = dataclasses.replace(tiny(), eval_every_steps=32, eval_episodes=2)
+    trainer = Trainer(config, tmp_path, progress=False)
+
+    def broken():
+        raise TypeError("stale module")
+
+    monkeypatch.setattr(trainer, "evaluate_now", broken)
+    with pytest.warns(RuntimeWarning, match="periodic evaluation .* failed"):
+        final = trainer.train(total_steps=2 * trainer.steps_per_iteration)
+    assert final.name == "iter_000002" and not (tmp_path / "eval_latest.json").exists()
+
+
+def test_resume_drops_progress_rows_logged_after_the_checkpoint(tmp_path):
+    trainer = Trainer(tiny(), tmp_path, progress=False)
+    trainer.train(total_steps=2 * trainer.steps_per_iteration)
+    path = tmp_path / "progress.csv"
+    lines = path.read_text().splitlines()
+    stale = lines[-1].split(",")
+    stale[0] = "3"  # an iteration a killed run logged but never checkpointed
+    path.write_text("\n".join(lines + [",".join(stale)]) + "\n")
+    resumed = Trainer(tiny(), tmp_path, resume=True, progress=False)
+    resumed.train(total_steps=3 * trainer.steps_per_iteration)
+    iterations = [line.split(",")[0] for line in path.read_text().splitlines()[1:]]
+    assert iterations == ["1", "2", "3"]
+
+
 @pytest.mark.timeout(240)
 def test_sigterm_finishes_the_iteration_and_writes_a_checkpoint(tmp_path):
     import signal

@@ -195,3 +195,25 @@ def mark_latest(run_dir: Path, checkpoint: Path) -> None:
         handle.write(Path(checkpoint).name)
     os.chmod(tmp, 0o644)
     os.replace(tmp, pointer)
+
+
+def drop_rows_after(csv_path: Path, column: str, last: float) -> int:
+    """Rewrite a progress CSV atomically without the rows whose ``column`` exceeds ``last`` (the
+    rows a killed run logged after its last checkpoint); returns how many were dropped."""
+    import csv
+
+    csv_path = Path(csv_path)
+    if not csv_path.exists():
+        return 0
+    with open(csv_path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    kept = [row for row in rows if float(row[column]) <= last]
+    if len(kept) == len(rows):
+        return 0
+    tmp = csv_path.with_name(f".{csv_path.name}.tmp")
+    with open(tmp, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(kept)
+    os.replace(tmp, csv_path)
+    return len(rows) - len(kept)

@@ -201,18 +201,7 @@ class StudentTrainer:
         state = data["json"]
         self.epoch, self.wall_s = state["epoch"], state["wall_s"]
         self.rng.bit_generator.state = state["numpy_rng"]
-        path = self.run_dir / "progress.csv"
-        if path.exists():  # drop rows of epochs after the checkpoint (a run killed between log and save)
-            with open(path, newline="") as handle:
-                rows = list(csv.DictReader(handle))
-            kept = [row for row in rows if int(row["epoch"]) <= self.epoch]
-            if rows and len(kept) != len(rows):
-                tmp = path.with_suffix(".tmp")
-                with open(tmp, "w", newline="") as handle:
-                    writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-                    writer.writeheader()
-                    writer.writerows(kept)
-                tmp.replace(path)
+        ckpt.drop_rows_after(self.run_dir / "progress.csv", "epoch", self.epoch)  # rows logged after the checkpoint
 
     def _losses(self, batch) -> dict[str, torch.Tensor]:
         outputs, _ = self.student(batch.proprioception, batch.noisy_heights)

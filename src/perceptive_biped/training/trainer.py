@@ -18,6 +18,7 @@ import platform
 import signal
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -301,6 +302,8 @@ class Trainer:
         env.rng.bit_generator.state = state["numpy_rng"]
         env.diverged_total = state["diverged_total"]
         self.best_score = state.get("best_score", -1.0)
+        if self.rank == 0:  # a killed run may have logged iterations after this checkpoint
+            ckpt.drop_rows_after(self.run_dir / "progress.csv", "iteration", self.iteration)
         torch.set_rng_state(data["rng_tensors"]["torch"])
         if env.height_noise is not None and "noise" in data["rng_tensors"]:
             env.height_noise.generator.set_state(data["rng_tensors"]["noise"])
@@ -428,9 +431,15 @@ class Trainer:
                         diff=f"{difficulty:.2f}",
                         refresh=False,
                     )
+                scores = None
                 if next_eval is not None and self.env_steps >= next_eval and self.rank == 0:
                     next_eval += eval_every
-                    scores = self.evaluate_now()
+                    try:
+                        scores = self.evaluate_now()
+                    except Exception as err:  # the benchmark is auxiliary: never lose training to it
+                        warnings.warn(f"periodic evaluation at {self.env_steps} env steps failed ({err!r}); training continues", RuntimeWarning, stacklevel=2)
+                        scores = None
+                if next_eval is not None and scores is not None and self.rank == 0:
                     for key, value in scores.items():
                         self._writer.add_scalar(f"Eval/{key}", value, self.env_steps)
                     if scores["score"] > self.best_score:
