@@ -1,16 +1,17 @@
 """``perceptive-biped``: one entry point with subcommands (typed configs via tyro).
 
 Subcommands:
-    demo   random-action rollout of the batched env (until a trained policy ships), printing
-           what happened and optionally writing an MP4 of env 0.
+    demo   the best shipped policy walking over every terrain type (MP4s + summary.json);
+           ``--policy random`` is a random-action rollout of the bare env.
     info   the observation/action contract: group sizes and the proprioception layout.
     terrain-preview  one PNG per terrain type and one of the height-noise modes.
-    train  teacher|baseline: recurrent PPO training with checkpoints and resume.
+    train  teacher|baseline: recurrent PPO training with checkpoints and resume; student: distillation.
     export a checkpoint to ONNX + metadata.json.
+    release  ship a checkpoint (weights without training state, ONNX, curves, release.json).
     walk-check  flat-ground walking check of a policy (N seeded episodes, 1 m/s forward).
     collect  teacher rollouts for student distillation; `train student` distils from them.
     evaluate  the paper's experiments (JSON, CSV, figures, report.md).
-    play   render a policy over a terrain to MP4 / filmstrip.
+    play   render a policy over a terrain to MP4 / filmstrip, or steer it interactively.
     curves plot a training run's progress.csv.
 """
 
@@ -385,6 +386,27 @@ def run_export(args: ExportArgs) -> tuple[Path, Path]:
 
 
 @dataclasses.dataclass
+class ReleaseArgs:
+    """Ship a checkpoint: float32 weights without training state, ONNX + metadata, curves, release.json."""
+
+    checkpoint: Path
+    """Checkpoint directory to release."""
+    out: Path
+    """Release directory to write (e.g. checkpoints/teacher); replaced atomically if it exists."""
+    run_dir: Path | None = None
+    """The run the checkpoint came from: its progress.csv up to the checkpoint becomes the curve."""
+
+
+def run_release(args: ReleaseArgs) -> Path:
+    """Release and print the directory."""
+    from perceptive_biped.training.release import release
+
+    out = release(args.checkpoint, args.out, args.run_dir)
+    print(out)
+    return out
+
+
+@dataclasses.dataclass
 class WalkCheckArgs:
     """Flat-ground walking check: 1 m/s forward, exactly N seeded, domain-randomised episodes at 2 kHz."""
 
@@ -524,11 +546,11 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "play": PlayArgs, "curves": CurvesArgs},
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "release": ReleaseArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "play": PlayArgs, "curves": CurvesArgs},
         prog="perceptive-biped",
         description="Perceptive bipedal locomotion for Cassie. Training: `perceptive-biped train teacher|baseline|student --help`.",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, PlayArgs: run_play, CurvesArgs: run_curves}
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, ReleaseArgs: run_release, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, PlayArgs: run_play, CurvesArgs: run_curves}
     from perceptive_biped.training.checkpoint import CheckpointError
 
     try:

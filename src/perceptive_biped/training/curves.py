@@ -17,8 +17,9 @@ PANELS = (
 )
 
 
-def plot_curves(run_dir: Path, out: Path | None = None) -> Path:
-    """Plot the standard training curves of ``run_dir`` against env steps; returns the PNG path."""
+def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None) -> Path:
+    """Plot the standard training curves of ``run_dir`` against env steps; returns the PNG path.
+    ``title`` names the run in the figure (default: the directory name)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,9 +45,36 @@ def plot_curves(run_dir: Path, out: Path | None = None) -> Path:
     for ax in axes[-1]:
         ax.set_xlabel("env steps [M]")
     wall_h = float(rows[-1]["wall_s"]) / 3600
-    fig.suptitle(f"{Path(run_dir).name}: {steps[-1]:.2f} M env steps, {wall_h:.2f} h")
+    fig.suptitle(f"{title or Path(run_dir).name}: {steps[-1]:.2f} M env steps, {wall_h:.2f} h")
     fig.tight_layout()
     out = Path(out) if out is not None else Path(run_dir) / "training_curves.png"
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_student_curves(progress_csv: Path, out: Path, title: str | None = None) -> Path:
+    """Plot a distillation run's train and test losses (action, reconstruction) per epoch; returns ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(progress_csv) as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows:
+        raise ValueError(f"{progress_csv} has no rows yet")
+    epochs = [int(r["epoch"]) for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, term in zip(axes, ("action", "reconstruction")):
+        for split in ("train", "test"):
+            key = f"{split}_{term}"
+            if key in rows[0]:
+                ax.plot(epochs, [float(r[key]) for r in rows], label=split)
+        ax.set(title=f"{term} MSE", xlabel="epoch", yscale="log")
+        ax.legend()
+    fig.suptitle(f"{title or Path(progress_csv).parent.name}: {epochs[-1]} epochs, {float(rows[-1]['wall_s']) / 3600:.2f} h")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return Path(out)

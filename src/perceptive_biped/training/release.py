@@ -1,0 +1,89 @@
+"""Release a trained checkpoint as a small shipped policy directory.
+
+``release(checkpoint, out, run_dir)`` writes ``out/`` with
+
+* ``policy.safetensors`` + ``config.json`` — float32 weights and how to rebuild them (no critic,
+  optimizer or RNG state), loadable wherever a checkpoint is;
+* ``policy.onnx`` + ``metadata.json`` — the deployment export;
+* ``progress.csv`` + ``training_curves.png`` — the run's curve up to the released checkpoint
+  (rows a killed and resumed run logged twice are kept once, the later one);
+* ``release.json`` — source checkpoint, training steps, wall time and the warm start it came from.
+
+Each file is written to a temporary directory first and the directory renamed into place.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from perceptive_biped.training import checkpoint as ckpt
+
+
+def curve_rows(progress_csv: Path, column: str, last: float) -> list[dict]:
+    """Rows of a progress CSV with ``column`` ≤ ``last``, one per value of ``column`` (the last logged)."""
+    with open(progress_csv, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    latest: dict[float, dict] = {}
+    for row in rows:
+        if float(row[column]) <= last:
+            latest[float(row[column])] = row
+    return [latest[key] for key in sorted(latest)]
+
+
+def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
+    """Write the shipped-policy directory ``out`` for ``checkpoint`` (see the module docstring)."""
+    from perceptive_biped.policies.export import export_checkpoint
+    from perceptive_biped.training.curves import plot_curves, plot_student_curves
+
+    checkpoint, out = Path(checkpoint), Path(out)
+    data = ckpt.load_checkpoint(checkpoint)
+    config = data["config"]
+    kind = config.get("kind")
+    student = kind == "student"
+    info = {
+        "source": str(checkpoint),
+        "kind": kind,
+        "iteration": config.get("iteration"),
+        "epoch": config.get("epoch"),
+        "env_steps": config.get("env_steps"),
+        "init_from": config.get("init_from"),
+    }
+    state_json = checkpoint / ckpt.STATE_DIR / "state.json"
+    if state_json.exists():
+        info["wall_s"] = json.loads(state_json.read_text()).get("wall_s")
+    if info["init_from"] and info["env_steps"] is not None:
+        info["env_steps_including_init"] = info["env_steps"] + info["init_from"]["env_steps"]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+    try:
+        ckpt.save_checkpoint(tmp / "policy", data["policy"], config)  # float32, no training state
+        for name in os.listdir(tmp / "policy"):
+            os.replace(tmp / "policy" / name, tmp / name)
+        os.rmdir(tmp / "policy")
+        export_checkpoint(tmp, tmp / "policy.onnx")
+        if run_dir is not None and (Path(run_dir) / "progress.csv").exists():
+            column, last = ("epoch", config["epoch"]) if student else ("iteration", config["iteration"])
+            rows = curve_rows(Path(run_dir) / "progress.csv", column, last)
+            with open(tmp / "progress.csv", "w", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+            if student:
+                plot_student_curves(tmp / "progress.csv", tmp / "training_curves.png", title=out.name)
+            else:
+                plot_curves(tmp, tmp / "training_curves.png", title=out.name)
+        ckpt.write_json_atomic(tmp / "release.json", info)
+        for path in [tmp, *tmp.iterdir()]:
+            os.chmod(path, 0o755 if path.is_dir() else 0o644)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
