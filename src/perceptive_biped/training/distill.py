@@ -142,6 +142,21 @@ class StudentTrainConfig:
             raise ValueError(f"chunk_steps must be >= 1 or None, got {self.chunk_steps}")
 
 
+def dataset_losses(student: StudentPolicy, dataset: EpisodeDataset, reconstruction_weight: float = 0.5, batch_size: int = 32) -> dict[str, float]:
+    """Step-weighted mean distillation losses of ``student`` over ``dataset``, on whole episode
+    segments from a zero state (as the student runs when deployed)."""
+    sums, steps = {}, 0.0
+    with torch.no_grad():
+        for batch in dataset.batches(batch_size):
+            outputs, _ = student(batch.proprioception, batch.noisy_heights)
+            losses = distillation_loss(outputs, batch.teacher_actions, batch.heights, batch.mask, reconstruction_weight)
+            weight = float(batch.mask.sum())
+            for key, value in losses.items():
+                sums[key] = sums.get(key, 0.0) + float(value) * weight
+            steps += weight
+    return {key: value / steps for key, value in sums.items()}
+
+
 STUDENT_PRESETS = ("paper", "default")
 
 
@@ -208,16 +223,8 @@ class StudentTrainer:
         return distillation_loss(outputs, batch.teacher_actions, batch.heights, batch.mask, self.config.reconstruction_weight)
 
     def evaluate(self, dataset: EpisodeDataset) -> dict[str, float]:
-        """Step-weighted mean losses over a dataset, on whole episode segments from a zero state
-        (as the student runs when deployed), whatever ``chunk_steps`` training uses."""
-        sums, steps = {}, 0.0
-        with torch.no_grad():
-            for batch in dataset.batches(max(self.config.batch_size, 32)):
-                weight = float(batch.mask.sum())
-                for key, value in self._losses(batch).items():
-                    sums[key] = sums.get(key, 0.0) + float(value) * weight
-                steps += weight
-        return {key: value / steps for key, value in sums.items()}
+        """Step-weighted mean losses over a dataset (see :func:`dataset_losses`)."""
+        return dataset_losses(self.student, dataset, self.config.reconstruction_weight)
 
     def save(self) -> Path:
         """Checkpoint the student (and the optimizer, for resuming)."""
@@ -293,8 +300,11 @@ class DaggerConfig:
             raise ValueError("DaggerConfig: total_steps, num_envs and tbptt_steps must be >= 1")
 
 
-def train_dagger(teacher: Path, run_dir: Path, config: DaggerConfig, num_threads: int = 0, progress: bool = True) -> list[dict]:
-    """Train a student on its own rollouts labelled by the teacher; returns one row per update."""
+def train_dagger(
+    teacher: Path, run_dir: Path, config: DaggerConfig, num_threads: int = 0, progress: bool = True, max_seconds: float | None = None
+) -> list[dict]:
+    """Train a student on its own rollouts labelled by the teacher; returns one row per update.
+    Stops after ``config.total_steps`` env steps or ``max_seconds`` of wall time."""
     from tqdm import tqdm
 
     from perceptive_biped.training.trainer import load_policy
@@ -315,7 +325,7 @@ def train_dagger(teacher: Path, run_dir: Path, config: DaggerConfig, num_threads
     state = student.initial_state(config.num_envs)
     rows, steps, start = [], 0, time.perf_counter()
     bar = tqdm(total=config.total_steps, desc="dagger", unit="step", unit_scale=True, disable=not progress)
-    while steps < config.total_steps:
+    while steps < config.total_steps and (max_seconds is None or time.perf_counter() - start < max_seconds):
         outputs, targets, clean, masks = [], [], [], []
         for _ in range(config.tbptt_steps):
             with torch.no_grad():
