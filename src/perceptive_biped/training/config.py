@@ -6,8 +6,9 @@ Presets:
   physics) and schedules (gait switch 10 M, terrain ramp 12 M → 40 M, 60 M total).
 * ``default`` — tuned for a 2-core machine: 64 envs × 48 steps per iteration, adaptive lr from
   3e-4 (KL target 0.01), entropy 0.002, initial action std 0.5, observation normalisation, an
-  asymmetric MLP critic on proprioception + privileged + heights (DESIGN.md §2 measured its PPO
-  update at ≈ 0.5 s against ≈ 0.9 s for the recurrent critic), 1 kHz physics (twice the physics
+  asymmetric MLP critic on proprioception + privileged + heights (its update is cheaper, and it
+  reached each mean return from 10 to 18 sooner in wall-clock time than the recurrent critic in a
+  side-by-side flat-ground run: README.md, docs/measurements/critic_choice.json), 1 kHz physics (twice the physics
   throughput of 2 kHz; evaluation always runs at 2 kHz), and the paper's schedules.
 * ``flat`` — ``default`` on flat ground with forward 1 m/s commands and the clock-based gait reward
   throughout: the recipe check that the teacher walks before terrain is introduced.
