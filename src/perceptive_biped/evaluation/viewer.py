@@ -23,6 +23,8 @@ import mujoco
 import numpy as np
 import torch
 
+INTERACTIVE_EPISODE_STEPS = 36_000
+"""Episode limit of the interactive viewer (15 min at 40 Hz); falls and the field edge reset sooner."""
 VELOCITY_STEP_M_S = 0.1
 YAW_STEP_RAD_S = 0.1
 
@@ -132,7 +134,7 @@ def interactive(policy_spec: str, terrain: str = "flat", seed: int = 0, size: fl
     from perceptive_biped.evaluation.play import play_env
     from perceptive_biped.robot.cassie import CassieModel
 
-    env, policy = play_env(policy_spec, terrain, steps=10**9, seed=seed, size=size)
+    env, policy = play_env(policy_spec, terrain, steps=INTERACTIVE_EPISODE_STEPS, seed=seed, size=size)
     limits = env.config.commands
     keys = KeyboardCommands(limits.speed_m_s, limits.yaw_rate_rad_s)
     visual = CassieModel(env.config.model, visual=True)
