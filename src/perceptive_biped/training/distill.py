@@ -165,8 +165,9 @@ def student_preset(name: str) -> StudentTrainConfig:
 
     * ``paper``: whole-episode sequences, 12 per batch, Adam 1e-3, 100 epochs (the reference's).
     * ``default``: 64-step chunks, 32 per batch, Adam 1e-3, 30 epochs — shorter sequences run the
-      recurrent layers over fewer steps per batch and give more updates per epoch
-      (``benchmarks/distill_presets.py`` compares the two; numbers in README.md).
+      recurrent layers over fewer steps per batch and give more updates per epoch; measured with
+      the terrain teacher's data it costs 28.6 s against 54.5 s per 150 k-step epoch and reaches
+      the same whole-episode test loss per epoch (``benchmarks/distill_presets.py``, README.md).
     """
     if name == "paper":
         return StudentTrainConfig()
