@@ -10,19 +10,38 @@ from tensordict import TensorDict
 from perceptive_biped.policies.export import run_onnx
 from perceptive_biped.training.trainer import load_policy
 
-SHIPPED = Path(__file__).resolve().parents[2] / "checkpoints" / "flat_teacher"
+CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
+SHIPPED = CHECKPOINTS / "flat_teacher"
 
 
-def test_flat_teacher_loads_and_its_onnx_matches_pytorch():
-    actor, config = load_policy(SHIPPED)
-    assert config["kind"] == "teacher" and config["env_steps"] > 0
-    obs = TensorDict({"proprioception": torch.randn(1, 44), "heights": torch.full((1, 636), -1.0)}, batch_size=[1])
+def onnx_matches_pytorch(directory: Path) -> dict:
+    """Assert the directory's ONNX export reproduces its PyTorch actions; return its config."""
+    actor, config = load_policy(directory)
+    generator = torch.Generator().manual_seed(0)
+    obs = TensorDict({"proprioception": torch.randn(1, 44, generator=generator), "heights": -1.0 + 0.1 * torch.randn(1, 636, generator=generator)}, batch_size=[1])
     actor.reset()
     with torch.no_grad():
         expected = actor(obs).numpy()
     zeros = np.zeros((2, 1, 256), dtype=np.float32)
-    got = run_onnx(SHIPPED / "policy.onnx", {"proprioception": obs["proprioception"].numpy(), "heights": obs["heights"].numpy(), "h_in": zeros, "c_in": zeros})
+    got = run_onnx(directory / "policy.onnx", {"proprioception": obs["proprioception"].numpy(), "heights": obs["heights"].numpy(), "h_in": zeros, "c_in": zeros})
     np.testing.assert_allclose(got[0], expected, atol=1e-5)
+    return config
+
+
+def test_terrain_teacher_release_is_consistent():
+    directory = CHECKPOINTS / "teacher"
+    config = onnx_matches_pytorch(directory)
+    release = json.loads((directory / "release.json").read_text())
+    assert release["kind"] == config["kind"] == "teacher" and release["env_steps"] == config["env_steps"] > 0
+    assert release["init_from"]["env_steps"] == json.loads((SHIPPED / "walk_check.json").read_text())["env_steps_trained"]
+    assert not (directory / "training_state").exists()
+    iterations = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
+    assert iterations == list(range(1, config["iteration"] + 1))  # each iteration once, up to the release
+    assert (directory / "training_curves.png").stat().st_size > 10_000
+
+
+def test_flat_teacher_loads_and_its_onnx_matches_pytorch():
+    config = onnx_matches_pytorch(SHIPPED)
     check = json.loads((SHIPPED / "walk_check.json").read_text())
     assert check["episodes"] == 50 and check["env_steps_trained"] == config["env_steps"]
     assert (SHIPPED / "training_curves.png").stat().st_size > 10_000 and (SHIPPED / "progress.csv").stat().st_size > 0
