@@ -292,19 +292,25 @@ def run_collect(args: CollectArgs) -> dict:
     return written
 
 
+def pop_preset(argv: list[str], allowed: tuple[str, ...], default: str = "default") -> tuple[str, list[str]]:
+    """Take ``--preset NAME`` out of ``argv`` (its defaults are needed before tyro parses the rest)."""
+    rest = list(argv)
+    if "--preset" not in rest:
+        return default, rest
+    index = rest.index("--preset")
+    if index + 1 >= len(rest) or rest[index + 1] not in allowed:
+        raise SystemExit(f"--preset must be one of {allowed}")
+    name = rest[index + 1]
+    del rest[index : index + 2]
+    return name, rest
+
+
 def run_train_student(argv: list[str]):
     """``perceptive-biped train student --data DIR --run-dir DIR [--preset default|paper] [--config.epochs N ...]``."""
     from perceptive_biped.training.distill import STUDENT_PRESETS, DaggerConfig, StudentTrainConfig, StudentTrainer, student_preset, train_dagger
 
     globals()["StudentTrainConfig"], globals()["DaggerConfig"] = StudentTrainConfig, DaggerConfig
-    argv = list(argv)
-    preset_name = "default"
-    if "--preset" in argv:
-        index = argv.index("--preset")
-        if index + 1 >= len(argv) or argv[index + 1] not in STUDENT_PRESETS:
-            raise SystemExit(f"--preset must be one of {STUDENT_PRESETS}")
-        preset_name = argv[index + 1]
-        del argv[index : index + 2]
+    preset_name, argv = pop_preset(argv, STUDENT_PRESETS)
     command = tyro.cli(
         StudentCommand,
         args=argv,
@@ -337,17 +343,11 @@ def run_train(argv: list[str]) -> Path | None:
         return None
     if not argv or argv[0] not in ("teacher", "baseline"):
         raise SystemExit(
-            "usage: perceptive-biped train teacher|baseline --run-dir DIR [--preset default|paper|flat] [options]\n"
+            "usage: perceptive-biped train teacher|baseline --run-dir DIR [--preset default|paper|flat|terrain] [options]\n"
             "       perceptive-biped train student --data DIR --run-dir DIR [options]"
         )
-    policy, rest = argv[0], list(argv[1:])
-    preset_name = "default"
-    if "--preset" in rest:
-        index = rest.index("--preset")
-        if index + 1 >= len(rest) or rest[index + 1] not in PRESETS:
-            raise SystemExit(f"--preset must be one of {PRESETS}")
-        preset_name = rest[index + 1]
-        del rest[index : index + 2]
+    policy = argv[0]
+    preset_name, rest = pop_preset(argv[1:], PRESETS)
     globals()["TrainConfig"] = TrainConfig  # resolves the forward reference for tyro
     defaults = preset(preset_name, policy)
     command = tyro.cli(

@@ -103,11 +103,7 @@ def save_checkpoint(
             save_file(_tensors(training_state.get("rng_tensors", {})) or {"_": torch.zeros(1)}, state_dir / "rng.safetensors")
             with open(state_dir / "state.json", "w") as handle:
                 json.dump({"optimizer": opt_meta, **training_state.get("json", {})}, handle, indent=2)
-        for path in [tmp, *tmp.rglob("*")]:  # mkdtemp is owner-only: make checkpoints shareable
-            os.chmod(path, 0o755 if path.is_dir() else 0o644)
-        if directory.exists():
-            shutil.rmtree(directory)
-        os.replace(tmp, directory)
+        publish_directory(tmp, directory)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -121,6 +117,16 @@ def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
         return load_file(path)
     except (SafetensorError, OSError, ValueError) as err:
         raise CheckpointError(f"corrupted checkpoint file {path}: {err}") from err
+
+
+def publish_directory(tmp: Path, directory: Path) -> None:
+    """Make a finished temporary directory readable by others and rename it onto ``directory``
+    (replacing an older one): the last step of every atomic directory write."""
+    for path in [tmp, *tmp.rglob("*")]:  # mkdtemp is owner-only: make the result shareable
+        os.chmod(path, 0o755 if path.is_dir() else 0o644)
+    if directory.exists():
+        shutil.rmtree(directory)
+    os.replace(tmp, directory)
 
 
 def load_checkpoint(directory: Path, *, training_state: bool = False) -> dict:

@@ -78,11 +78,7 @@ def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
             else:
                 plot_curves(tmp, tmp / "training_curves.png", title=out.name)
         ckpt.write_json_atomic(tmp / "release.json", info)
-        for path in [tmp, *tmp.iterdir()]:
-            os.chmod(path, 0o755 if path.is_dir() else 0o644)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
+        ckpt.publish_directory(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
