@@ -442,7 +442,8 @@ class EvaluateArgs:
     policy: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """Checkpoint directory, or random / zero; repeat --policy for several (default: random)."""
     experiment: str = "all"
-    """terrain, step, trench, stair_descent, command, denoise or all."""
+    """terrain, step, trench, stair_descent, command, denoise, all, or a comma-separated list
+    (split the suite over processes with --threads, then assemble with `perceptive-biped report`)."""
     episodes: int = 100
     """Episodes per condition (exactly this many, one per env)."""
     seed: int = 0
@@ -453,28 +454,68 @@ class EvaluateArgs:
     """Physics: mujoco (C, CPU threads) or warp (MuJoCo Warp; with --device cuda)."""
     device: str = "cpu"
     """Torch device of the envs and policies (cuda for the warp backend on a GPU)."""
+    threads: int = 0
+    """MuJoCo C threads (0 = all cores; cores / processes when evaluations run side by side)."""
 
 
 def run_evaluate(args: EvaluateArgs) -> dict:
     """Validate everything first, then run the experiments."""
-    from perceptive_biped.evaluation.experiments import EXPERIMENTS, run_experiment, write_outputs
+    from perceptive_biped.evaluation.experiments import EXPERIMENTS, parse_experiments, run_experiment, write_outputs
     from perceptive_biped.evaluation.policies import load_eval_policy
     from perceptive_biped.evaluation.report import write_report
 
-    if args.experiment not in EXPERIMENTS + ("all",):
-        raise SystemExit(f"unknown experiment {args.experiment!r}; allowed: {EXPERIMENTS + ('all',)}")
+    try:
+        names = parse_experiments(args.experiment)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
     if args.episodes < 2:
         raise SystemExit(f"--episodes must be >= 2, got {args.episodes}")
+    if args.threads < 0:
+        raise SystemExit(f"--threads must be >= 0 (0 = all cores), got {args.threads}")
     policies = [load_eval_policy(spec, seed=args.seed) for spec in (args.policy or ("random",))]  # fails before simulating
-    names = EXPERIMENTS if args.experiment == "all" else (args.experiment,)
     results = {}
     for name in names:
-        results[name] = run_experiment(name, policies, args.episodes, args.seed, args.sim_backend, args.device)
+        results[name] = run_experiment(name, policies, args.episodes, args.seed, args.sim_backend, args.device, args.threads)
         for path in write_outputs(results[name], args.out):
             print(path)
-    if args.experiment == "all":
+    if names == EXPERIMENTS:
         print(write_report(results, args.out))
     return results
+
+
+@dataclasses.dataclass
+class ReportArgs:
+    """Assemble report.md from `evaluate` outputs: one directory, or several (say, one process per
+    policy or per experiment) merged into --out with every policy side by side."""
+
+    from_: Annotated[tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(name="from")] = ()
+    """Directory with <experiment>.json files from `evaluate`; repeat for several."""
+    out: Path = Path("evaluation")
+    """Report directory (merged JSON, CSV and figures are rewritten here when merging)."""
+
+
+def run_report(args: ReportArgs) -> Path:
+    """Write ``out/report.md`` from the experiments found in the ``--from`` directories."""
+    from perceptive_biped.evaluation.experiments import load_results, merge_results, write_outputs
+    from perceptive_biped.evaluation.report import write_report
+
+    sources = args.from_ or (args.out,)
+    try:
+        parts = []
+        for source in sources:
+            found = load_results(source)
+            if not found:
+                raise SystemExit(f"{source}: no <experiment>.json files found; run `perceptive-biped evaluate --out {source}` first")
+            parts.append(found)
+        results = merge_results(parts)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+    if [Path(s).resolve() for s in sources] != [Path(args.out).resolve()]:
+        for result in results.values():
+            write_outputs(result, args.out)
+    path = write_report(results, args.out)
+    print(path)
+    return path
 
 
 @dataclasses.dataclass
@@ -546,11 +587,11 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "release": ReleaseArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "play": PlayArgs, "curves": CurvesArgs},
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "release": ReleaseArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "report": ReportArgs, "play": PlayArgs, "curves": CurvesArgs},
         prog="perceptive-biped",
         description="Perceptive bipedal locomotion for Cassie. Training: `perceptive-biped train teacher|baseline|student --help`.",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, ReleaseArgs: run_release, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, PlayArgs: run_play, CurvesArgs: run_curves}
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, ReleaseArgs: run_release, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, ReportArgs: run_report, PlayArgs: run_play, CurvesArgs: run_curves}
     from perceptive_biped.training.checkpoint import CheckpointError
 
     try:

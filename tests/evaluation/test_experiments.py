@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from perceptive_biped.evaluation.episodes import EpisodeResults
-from perceptive_biped.evaluation.experiments import command_profile, run_experiment, write_outputs
+from perceptive_biped.evaluation.experiments import EXPERIMENTS, command_profile, load_results, parse_experiments, run_experiment, write_outputs
 from perceptive_biped.evaluation.play import play
 from perceptive_biped.evaluation.policies import load_eval_policy
 from perceptive_biped.evaluation.report import write_report
@@ -53,6 +53,18 @@ def test_experiments_write_rows_figures_and_report(tmp_path):
     report = write_report(results, tmp_path)
     text = report.read_text()
     assert "![step](step.png)" in text and "30 cm" in text
+    # a suite split over processes: the report assembled from the JSON files is the same
+    assert load_results(tmp_path) == json.loads(json.dumps(results))
+    assert write_report(load_results(tmp_path), tmp_path).read_text() == text
+
+
+def test_experiment_lists_parse_in_suite_order_and_reject_unknown_names():
+    assert parse_experiments("all") == EXPERIMENTS
+    assert parse_experiments("trench, terrain") == ("terrain", "trench")
+    with pytest.raises(ValueError, match=r"unknown experiment\(s\) \['jump'\]"):
+        parse_experiments("step,jump")
+    with pytest.raises(ValueError, match="unknown experiment"):
+        parse_experiments(" , ")
 
 
 def test_bad_inputs_fail_before_simulating(tmp_path):
@@ -91,3 +103,19 @@ def test_denoise_runs_for_a_student_and_reports_error_per_mode(tmp_path):
     assert len(trace["noisy"]) == len(trace["clean"]) > 0
     paths = write_outputs(result, tmp_path / "out")
     assert any(p.name == "denoise.png" for p in paths)
+
+
+def test_report_merges_separate_runs_side_by_side(tmp_path):
+    from perceptive_biped.cli import ReportArgs, run_report
+
+    together = run_experiment("step", [load_eval_policy("zero"), load_eval_policy("random")], episodes=2)
+    for name in ("zero", "random"):
+        write_outputs(run_experiment("step", [load_eval_policy(name)], episodes=2), tmp_path / name)
+    report = run_report(ReportArgs(from_=(tmp_path / "zero", tmp_path / "random"), out=tmp_path / "merged"))
+    merged = json.loads((tmp_path / "merged" / "step.json").read_text())
+    assert merged["results"] == json.loads(json.dumps(together["results"]))
+    assert (tmp_path / "merged" / "step.png").stat().st_size > 0 and "| random | 0.5 |" in report.read_text()
+    with pytest.raises(SystemExit, match=r"policy \['zero'\] appears in more than one run"):
+        run_report(ReportArgs(from_=(tmp_path / "zero", tmp_path / "merged"), out=tmp_path / "again"))
+    with pytest.raises(SystemExit, match="no <experiment>.json"):
+        run_report(ReportArgs(from_=(tmp_path / "nothing",), out=tmp_path / "again"))

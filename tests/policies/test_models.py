@@ -5,7 +5,9 @@ import torch
 from tensordict import TensorDict
 
 from perceptive_biped.policies.export import StepPolicy, export_onnx, run_onnx, zero_state
-from perceptive_biped.policies.models import FootHeightEncoder, LocomotionRNNModel
+import pytest
+
+from perceptive_biped.policies.models import FootHeightEncoder, LocomotionRNNModel, blind_state_from_teacher
 
 GAUSSIAN = {"class_name": "GaussianDistribution", "init_std": 1.0, "std_type": "log"}
 
@@ -42,6 +44,24 @@ def test_teacher_and_baseline_shapes_and_parameter_counts():
     actions = teacher(obs, stochastic_output=True)
     assert actions.shape == (3, 10) and teacher.get_output_log_prob(actions).shape == (3,)
     assert teacher.rnn.hidden_state[0].shape == (2, 3, 256)
+
+
+def test_teacher_folds_into_a_blind_actor_that_acts_identically_on_flat_ground():
+    obs = observations(5)
+    teacher = LocomotionRNNModel(obs, {"actor": ["proprioception", "heights"]}, "actor", 10, distribution_cfg=GAUSSIAN)
+    teacher.update_normalization(obs)
+    torch.nn.init.orthogonal_(teacher.mlp[0].weight)  # a unit-gain head, so differences are visible
+    blind = LocomotionRNNModel(obs, {"actor": ["proprioception"]}, "actor", 10, distribution_cfg=GAUSSIAN)
+    blind.load_state_dict(blind_state_from_teacher(teacher.state_dict(), flat_dim=44, pelvis_height_m=0.9))
+    flat = obs.clone()
+    for _ in range(3):  # a few recurrent steps: the hidden states must stay equal too
+        flat["proprioception"] = torch.randn(5, 44)
+        flat["heights"] = torch.full((5, 636), -0.9)  # flat ground 0.9 m below the pelvis
+        torch.testing.assert_close(blind(flat), teacher(flat), rtol=0, atol=1e-5)
+    flat["heights"] = torch.full((5, 636), -0.7)  # other terrain: the teacher sees it, the blind actor does not
+    assert not torch.allclose(blind(flat), teacher(flat), atol=1e-3)
+    with pytest.raises(ValueError, match="not a teacher actor state"):
+        blind_state_from_teacher(blind.state_dict(), flat_dim=44)
 
 
 def test_recurrent_state_is_reset_for_finished_envs_only():

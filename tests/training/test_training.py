@@ -76,8 +76,12 @@ def test_init_from_warm_starts_weights_but_not_counters(tmp_path):
     # a recurrent critic cannot take the asymmetric critic's weights: actor only
     other_critic = Trainer(tiny(critic="recurrent"), tmp_path / "other", progress=False, init_from=source_ckpt)
     assert other_critic.init_from["critic_loaded"] is False
-    with pytest.raises(ckpt.CheckpointError, match="needs a baseline checkpoint"):
-        Trainer(tiny("baseline"), tmp_path / "b", progress=False, init_from=source_ckpt)
+    # a teacher folds into a blind baseline (policies test checks the fold); a baseline cannot seed a teacher
+    blind = Trainer(tiny("baseline"), tmp_path / "b", progress=False, init_from=source_ckpt)
+    torch.testing.assert_close(blind.alg.actor.state_dict()["mlp.0.weight"], source.alg.actor.state_dict()["mlp.0.weight"])
+    blind_ckpt = blind.train(total_steps=blind.steps_per_iteration)
+    with pytest.raises(ckpt.CheckpointError, match="needs a teacher checkpoint"):
+        Trainer(tiny(), tmp_path / "t", progress=False, init_from=blind_ckpt)
     with pytest.raises(ValueError, match="either resume or init_from"):
         Trainer(tiny(), tmp_path / "warm", progress=False, resume=True, init_from=source_ckpt)
 

@@ -33,6 +33,72 @@ STAIR_RISES_M = tuple(round(0.06 + 0.02 * k, 2) for k in range(8))
 COMMAND_AXES = ("v_x", "v_y", "omega_z")
 
 
+@dataclasses.dataclass(frozen=True)
+class SimChoice:
+    """Physics an experiment runs on: backend (``mujoco``/``warp``), torch device, MuJoCo C
+    threads (0 = all cores; give cores / processes when several evaluations share a machine)."""
+
+    backend: str = "mujoco"
+    device: str = "cpu"
+    threads: int = 0
+
+
+def parse_experiments(spec: str) -> tuple[str, ...]:
+    """``all``, one experiment name or a comma-separated list → experiment names in suite order.
+
+    Raises ValueError naming the unknown entries and the allowed names.
+    """
+    names = [part.strip() for part in spec.split(",") if part.strip()]
+    if names == ["all"]:
+        return EXPERIMENTS
+    unknown = [n for n in names if n not in EXPERIMENTS]
+    if unknown or not names:
+        raise ValueError(f"unknown experiment(s) {unknown or [spec]}; allowed: {EXPERIMENTS + ('all',)} or a comma-separated list")
+    return tuple(n for n in EXPERIMENTS if n in names)
+
+
+def merge_results(parts: list[dict[str, dict]]) -> dict[str, dict]:
+    """Merge experiment results of separate ``evaluate`` runs (e.g. one process per policy or per
+    experiment) into one result per experiment with every policy's rows side by side.
+
+    Runs of the same experiment must share ``episodes`` and ``seed`` and hold different policies
+    (a ValueError names the clash); ``wall_s`` is summed.
+    """
+    merged: dict[str, dict] = {}
+    for part in parts:
+        for name, result in part.items():
+            if name not in merged:
+                merged[name] = json.loads(json.dumps(result))
+                continue
+            into = merged[name]
+            for key in ("episodes", "seed"):
+                if into.get(key) != result.get(key):
+                    raise ValueError(f"cannot merge {name} results with {key} {into.get(key)} and {result.get(key)}")
+            policies = {r["policy"] for r in into["results"]} | set(into.get("denoise", {}))
+            clash = policies & ({r["policy"] for r in result["results"]} | set(result.get("denoise", {})))
+            if clash:
+                raise ValueError(f"cannot merge {name} results: policy {sorted(clash)} appears in more than one run")
+            into["results"] += result["results"]
+            if result.get("denoise"):
+                into.setdefault("denoise", {}).update(result["denoise"])
+            into["wall_s"] = round(into["wall_s"] + result["wall_s"], 1)
+    return {name: merged[name] for name in EXPERIMENTS if name in merged}
+
+
+def load_results(out_dir: Path) -> dict[str, dict]:
+    """Experiment results written by :func:`write_outputs` in ``out_dir`` (``<experiment>.json``),
+    in suite order; experiments without a file are skipped."""
+    results = {}
+    for name in EXPERIMENTS:
+        path = Path(out_dir) / f"{name}.json"
+        if path.exists():
+            try:
+                results[name] = json.loads(path.read_text())
+            except json.JSONDecodeError as err:
+                raise ValueError(f"{path} is not valid JSON: {err}") from err
+    return results
+
+
 def command_profile(axis: str, steps: int = 300) -> np.ndarray:
     """The paper's profiles (T, 3): v_x and v_y +1 for steps 50–179 and −1 for 180–249;
     ω_z +1 for 50–149 and −1 for 150–249; zero otherwise."""
@@ -46,10 +112,10 @@ def command_profile(axis: str, steps: int = 300) -> np.ndarray:
 
 
 def _env_for(
-    policy: EvalPolicy, episodes: int, seed: int, mode: str = "nominal", extra_groups: tuple[str, ...] = (), sim: tuple[str, str] = ("mujoco", "cpu")
+    policy: EvalPolicy, episodes: int, seed: int, mode: str = "nominal", extra_groups: tuple[str, ...] = (), sim: SimChoice = SimChoice()
 ) -> CassieEnv:
     groups = tuple(dict.fromkeys(policy.groups + ("proprioception",) + extra_groups))
-    config = evaluation_env_config(episodes, seed, groups, randomize=True, sim_backend=sim[0], device=sim[1])
+    config = evaluation_env_config(episodes, seed, groups, randomize=True, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads)
     if "noisy_heights" in groups:
         config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))
     return CassieEnv(config, auto_reset=False)
@@ -61,11 +127,17 @@ def _row(policy: EvalPolicy, condition, results) -> dict:
 
 
 def run_experiment(
-    name: str, policies: list[EvalPolicy], episodes: int = 100, seed: int = 0, sim_backend: str = "mujoco", device: str = "cpu"
+    name: str,
+    policies: list[EvalPolicy],
+    episodes: int = 100,
+    seed: int = 0,
+    sim_backend: str = "mujoco",
+    device: str = "cpu",
+    threads: int = 0,
 ) -> dict:
-    """Run experiment ``name`` for every policy on ``sim_backend`` physics with env and policy on
-    ``device``; returns ``{"results": rows, ...}``."""
-    sim = (sim_backend, device)
+    """Run experiment ``name`` for every policy on ``sim_backend`` physics (``threads`` MuJoCo C
+    threads, 0 = all cores) with env and policy on ``device``; returns ``{"results": rows, ...}``."""
+    sim = SimChoice(sim_backend, device, threads)
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; allowed: {EXPERIMENTS + ('all',)}")
     if episodes < 2:
@@ -109,7 +181,7 @@ def run_experiment(
     return {"experiment": name, "episodes": episodes, "seed": seed, "wall_s": round(time.perf_counter() - start, 1), "results": rows, **extra}
 
 
-def _denoise(policy: EvalPolicy, episodes: int, seed: int, sim: tuple[str, str] = ("mujoco", "cpu")) -> dict:
+def _denoise(policy: EvalPolicy, episodes: int, seed: int, sim: SimChoice = SimChoice()) -> dict:
     """Noisy vs reconstructed vs clean heights along a stair descent, and the error per noise mode."""
     out = {"error_per_mode_m": {}}
     for mode in NOISE_MODES:

@@ -136,3 +136,40 @@ class LocomotionRNNModel(RNNModel):
 
     def as_onnx(self, verbose: bool = False) -> nn.Module:  # pragma: no cover - replaced by policies.export
         raise NotImplementedError("use perceptive_biped.policies.export for ONNX export")
+
+
+def blind_state_from_teacher(teacher_state: dict[str, torch.Tensor], flat_dim: int, pelvis_height_m: float = 1.0) -> dict[str, torch.Tensor]:
+    """Fold a teacher actor's weights into a blind (baseline) actor's state dict.
+
+    On flat ground the height samples are all ``-pelvis_height_m`` [m], so the foot latent is a
+    constant vector ``c``; its contribution ``W_latent @ c`` to the first LSTM layer's input
+    gates is moved into that layer's input bias and the latent columns are dropped. The result
+    acts exactly like the teacher on flat ground with the pelvis at ``pelvis_height_m``, a
+    blind warm start that carries no terrain information (flat heights have none).
+
+    Args:
+        teacher_state: ``state_dict()`` of a teacher :class:`LocomotionRNNModel`.
+        flat_dim: width of the normalised flat (proprioception) input the blind actor takes.
+        pelvis_height_m: pelvis height above the flat ground the latent is evaluated at [m].
+    """
+    encoder_keys = {k: v for k, v in teacher_state.items() if k.startswith("foot_encoder.")}
+    weight_ih = teacher_state["rnn.rnn.weight_ih_l0"]
+    if not encoder_keys or weight_ih.shape[1] <= flat_dim:
+        raise ValueError(
+            f"not a teacher actor state: need foot_encoder.* weights and an LSTM input wider than flat_dim={flat_dim}, "
+            f"got input width {weight_ih.shape[1]}"
+        )
+    weights = sorted((int(k.split(".")[2]), v) for k, v in encoder_keys.items() if k.endswith(".weight"))
+    widths = [v.shape[0] for _, v in weights]
+    points, hidden, latent_per_foot = weights[0][1].shape[1], tuple(widths[:-1]), widths[-1]
+    if weight_ih.shape[1] != flat_dim + 2 * latent_per_foot:
+        raise ValueError(f"teacher LSTM input width {weight_ih.shape[1]} != flat_dim {flat_dim} + 2 x latent {latent_per_foot}")
+    encoder = FootHeightEncoder(points, hidden, latent_per_foot)
+    encoder.load_state_dict({k.removeprefix("foot_encoder."): v for k, v in encoder_keys.items()})
+    with torch.no_grad():
+        flat_heights = torch.full((1, 2 * points), -pelvis_height_m + HEIGHT_OFFSET_M)
+        latent = encoder(flat_heights)[0]
+    state = {k: v.clone() for k, v in teacher_state.items() if not k.startswith("foot_encoder.")}
+    state["rnn.rnn.weight_ih_l0"] = weight_ih[:, :flat_dim].clone()
+    state["rnn.rnn.bias_ih_l0"] = teacher_state["rnn.rnn.bias_ih_l0"] + weight_ih[:, flat_dim:] @ latent
+    return state

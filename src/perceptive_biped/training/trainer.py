@@ -27,7 +27,7 @@ from tensordict import TensorDict
 
 from perceptive_biped.env.cassie_env import GROUP_DIMS
 from perceptive_biped.env.rsl_rl_env import RslRlCassieEnv
-from perceptive_biped.policies.models import LocomotionRNNModel
+from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_from_teacher
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
 
@@ -259,16 +259,24 @@ class Trainer:
         return scores
 
     def _warm_start(self, directory: Path) -> dict:
-        """Load actor (and, when shapes match, critic) weights of another run's checkpoint.
+        """Load actor (and, when shapes match, critic) weights of another run's checkpoint; a teacher source
+        for a baseline run is folded into a blind actor (:func:`blind_state_from_teacher`).
 
         The new run's counters, optimizer, schedules and curriculum start from zero; the source
         and its env-step count are recorded in every checkpoint as ``init_from``.
         """
         data = ckpt.load_checkpoint(directory)
         source_kind = data["config"].get("kind")
-        if source_kind != self.config.policy:
-            raise ckpt.CheckpointError(f"{directory}: --init-from needs a {self.config.policy} checkpoint, got a {source_kind!r} one")
-        ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
+        actor_state = data["policy"]
+        if source_kind == "teacher" and self.config.policy == "baseline":
+            # flat heights carry no terrain information, so a teacher folds into a blind actor
+            actor_state = blind_state_from_teacher(actor_state, self.alg.actor.flat_dim)
+        elif source_kind != self.config.policy:
+            raise ckpt.CheckpointError(
+                f"{directory}: --init-from needs a {self.config.policy} checkpoint"
+                f"{' (or a teacher, folded into a blind actor)' if self.config.policy == 'baseline' else ''}, got a {source_kind!r} one"
+            )
+        ckpt.load_module_state(self.alg.actor, actor_state, f"{directory}/{ckpt.POLICY_FILE}")
         critic_loaded = False
         critic_path = directory / ckpt.STATE_DIR / "critic.safetensors"
         if critic_path.exists():
