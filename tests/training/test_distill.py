@@ -1,11 +1,16 @@
 """Dataset round trip, collection and distillation end to end (tiny, on CPU)."""
 
+import csv
+import importlib.util
+import json
+
 import numpy as np
 import pytest
 import torch
 
 from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset, segments_of
 from perceptive_biped.training.distill import StudentTrainConfig, StudentTrainer, collect, load_student, student_preset
+from perceptive_biped.training.release import release
 
 
 def test_dataset_round_trip_preserves_values_and_episode_boundaries(tmp_path):
@@ -51,6 +56,12 @@ def test_collect_and_distill_end_to_end_lowers_both_losses(tmp_path, tiny_teache
     assert "test_loss" in rows[-1]
     student, saved = load_student(tmp_path / "student" / "checkpoints" / "epoch_0006")
     assert saved["epoch"] == 6
+    if importlib.util.find_spec("onnx") is not None:  # a released student records its data and teacher
+        shipped = release(tmp_path / "student" / "checkpoints" / "epoch_0006", tmp_path / "shipped", tmp_path / "student")
+        info = json.loads((shipped / "release.json").read_text())
+        assert info["kind"] == "student" and info["epoch"] == 6 and info["dataset_steps"] == 240
+        assert info["teacher"] == str(teacher) and info["data"] == str(tmp_path / "data" / "train")
+        assert [row["epoch"] for row in csv.DictReader(open(shipped / "progress.csv"))] == [str(e) for e in range(1, 7)]
     baseline = tiny_teacher("baseline", "baseline")
     with pytest.raises(ValueError, match="collection needs a teacher"):
         collect(baseline, tmp_path / "data2", steps=8, num_envs=2, progress=False)
