@@ -119,3 +119,20 @@ def test_report_merges_separate_runs_side_by_side(tmp_path):
         run_report(ReportArgs(from_=(tmp_path / "zero", tmp_path / "merged"), out=tmp_path / "again"))
     with pytest.raises(SystemExit, match="no <experiment>.json"):
         run_report(ReportArgs(from_=(tmp_path / "nothing",), out=tmp_path / "again"))
+
+
+def test_headline_table_reads_the_papers_figures_from_the_rows():
+    from perceptive_biped.evaluation.report import headline_table
+
+    def row(policy, condition, success, passed=None):
+        return {"policy": policy, "condition": condition, "success_rate": success, "pass_rate": passed}
+
+    terrain = [row("a", name, s) for name, s in (("hills", 0.99), ("edges", 0.9), ("stairs", 0.5), ("flat", 1.0))]
+    step = [row("a", h, s, s - 0.1) for h, s in ((0.1, 1.0), (0.2, 0.95), (0.25, 0.85), (0.3, 0.92))]
+    lines = headline_table({"terrain": {"results": terrain}, "step": {"results": step}})
+    table = {line.split(" | ")[0].lstrip("| "): line.split(" | ")[2].rstrip(" |") for line in lines if line.startswith("| ")}
+    assert table["terrain experiment, lowest success but stairs"] == "0.90 (edges)"
+    assert table["stairs success"] == "0.50"
+    assert table["30 cm step success"] == "0.92 (pass 0.82)"
+    assert table["largest step with every smaller one ≥ 0.90"] == "0.20 m"  # 0.25 m breaks the run
+    assert table["16 cm stair descent success"] == "–"

@@ -14,6 +14,61 @@ PAPER_RESULTS = {
 }
 
 
+PAPER_TARGETS = (
+    ("terrain experiment, lowest success but stairs", "≥ 0.95"),
+    ("stairs success", "below the others"),
+    ("30 cm step success", "≥ 0.90 (baseline fails from 20 cm)"),
+    ("16 cm stair descent success", "≥ 0.95 (baseline fails from 12 cm)"),
+)
+"""The paper's headline figures (success as the paper defines it) for its exteroceptive policy."""
+
+
+def _rows_by(result: dict | None, policy: str) -> dict:
+    return {row["condition"]: row for row in (result or {}).get("results", []) if row["policy"] == policy}
+
+
+def _largest(rows: dict, threshold: float) -> str:
+    """Largest obstacle size [m] up to which every smaller size has success ≥ threshold."""
+    largest = None
+    for size in sorted(rows):
+        if rows[size]["success_rate"] < threshold:
+            break
+        largest = size
+    return "none" if largest is None else f"{largest:.2f} m"
+
+
+def headline_table(results: dict[str, dict]) -> list[str]:
+    """Markdown table of the paper's headline figures next to every evaluated policy's values."""
+    policies = list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
+    if not policies:
+        return []
+    cells: dict[str, list[str]] = {}
+    for policy in policies:
+        terrain, step, stair = (_rows_by(results.get(name), policy) for name in ("terrain", "step", "stair_descent"))
+        others = [row for name, row in terrain.items() if name != "stairs"]
+        lowest = min(others, key=lambda row: row["success_rate"]) if others else None
+
+        def value(rows: dict, key) -> str:
+            row = rows.get(key)
+            return "–" if row is None else f"{row['success_rate']:.2f}" + (f" (pass {row['pass_rate']:.2f})" if row.get("pass_rate") is not None else "")
+
+        cells[policy] = [
+            "–" if lowest is None else f"{lowest['success_rate']:.2f} ({lowest['condition']})",
+            value(terrain, "stairs"),
+            value(step, 0.3),
+            value(stair, 0.16),
+        ]
+        cells[policy] += [_largest(step, 0.9) if step else "–", _largest(stair, 0.95) if stair else "–"]
+    labels = [label for label, _ in PAPER_TARGETS] + ["largest step with every smaller one ≥ 0.90", "largest stair rise with every smaller one ≥ 0.95"]
+    targets = [target for _, target in PAPER_TARGETS] + ["0.30 m", "0.16 m"]
+    lines = ["## Headline figures against the paper", ""]
+    lines.append("| figure | paper | " + " | ".join(policies) + " |")
+    lines.append("|---|---|" + "---|" * len(policies))
+    for i, label in enumerate(labels):
+        lines.append(f"| {label} | {targets[i]} | " + " | ".join(cells[p][i] for p in policies) + " |")
+    return lines + [""]
+
+
 def _fmt(value, sem=None) -> str:
     if value is None:
         return "–"
@@ -26,6 +81,7 @@ def write_report(results: dict[str, dict], out_dir: Path) -> Path:
     lines = ["# Evaluation report", ""]
     lines.append("Success = no fall in the 300-step episode (the paper's metric); pass = success and the pelvis ended beyond the obstacle's far edge. Values are means ± standard errors over exactly N episodes per condition, each with its own domain randomisation; students see nominal noise.")
     lines.append("")
+    lines += headline_table(results)
     for name, result in results.items():
         lines += [f"## {name}", "", f"*Paper:* {PAPER_RESULTS.get(name, '')}", ""]
         lines.append(f"Episodes per condition: {result['episodes']}; wall time {result['wall_s']} s.")
