@@ -45,3 +45,27 @@ def test_flat_teacher_loads_and_its_onnx_matches_pytorch():
     check = json.loads((SHIPPED / "walk_check.json").read_text())
     assert check["episodes"] == 50 and check["env_steps_trained"] == config["env_steps"]
     assert (SHIPPED / "training_curves.png").stat().st_size > 10_000 and (SHIPPED / "progress.csv").stat().st_size > 0
+
+
+def test_student_release_matches_its_onnx_and_names_its_teacher():
+    from perceptive_biped.policies.export import StudentStep
+    from perceptive_biped.training.distill import load_student
+
+    directory = CHECKPOINTS / "student"
+    student, config = load_student(directory)
+    step = StudentStep(student)
+    state = student.initial_state(1)
+    states = [state.gru1, state.gru2, state.lstm_h, state.lstm_c]
+    generator = torch.Generator().manual_seed(0)
+    proprioception, heights = torch.randn(1, 44, generator=generator), -1.0 + 0.1 * torch.randn(1, 636, generator=generator)
+    with torch.no_grad():
+        expected = step(proprioception, heights, *states)
+    inputs = {"proprioception": proprioception.numpy(), "noisy_heights": heights.numpy()}
+    inputs.update({name: s.numpy() for name, s in zip(("gru1_in", "gru2_in", "h_in", "c_in"), states)})
+    got = run_onnx(directory / "policy.onnx", inputs)
+    np.testing.assert_allclose(got[0], expected[0].numpy(), atol=1e-5)
+    release = json.loads((directory / "release.json").read_text())
+    teacher_steps = json.loads((CHECKPOINTS / "teacher" / "config.json").read_text())["env_steps"]
+    assert release["kind"] == "student" and release["teacher"] == "checkpoints/teacher" and release["teacher_env_steps"] == teacher_steps
+    epochs = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
+    assert epochs == list(range(1, config["epoch"] + 1)) and (directory / "training_curves.png").stat().st_size > 10_000
