@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -23,16 +24,20 @@ def onnx_matches_pytorch(directory: Path) -> dict:
     with torch.no_grad():
         expected = actor(obs).numpy()
     zeros = np.zeros((2, 1, 256), dtype=np.float32)
-    got = run_onnx(directory / "policy.onnx", {"proprioception": obs["proprioception"].numpy(), "heights": obs["heights"].numpy(), "h_in": zeros, "c_in": zeros})
+    inputs = {"proprioception": obs["proprioception"].numpy(), "h_in": zeros, "c_in": zeros}
+    if "heights" in config["obs_groups"]["actor"]:
+        inputs["heights"] = obs["heights"].numpy()
+    got = run_onnx(directory / "policy.onnx", inputs)
     np.testing.assert_allclose(got[0], expected, atol=1e-5)
     return config
 
 
-def test_terrain_teacher_release_is_consistent():
-    directory = CHECKPOINTS / "teacher"
+@pytest.mark.parametrize("kind", ["teacher", "baseline"])
+def test_terrain_release_is_consistent(kind):
+    directory = CHECKPOINTS / kind
     config = onnx_matches_pytorch(directory)
     release = json.loads((directory / "release.json").read_text())
-    assert release["kind"] == config["kind"] == "teacher" and release["env_steps"] == config["env_steps"] > 0
+    assert release["kind"] == config["kind"] == kind and release["env_steps"] == config["env_steps"] > 0
     assert release["init_from"]["env_steps"] == json.loads((SHIPPED / "walk_check.json").read_text())["env_steps_trained"]
     assert not (directory / "training_state").exists()
     iterations = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
@@ -45,6 +50,11 @@ def test_flat_teacher_loads_and_its_onnx_matches_pytorch():
     check = json.loads((SHIPPED / "walk_check.json").read_text())
     assert check["episodes"] == 50 and check["env_steps_trained"] == config["env_steps"]
     assert (SHIPPED / "training_curves.png").stat().st_size > 10_000 and (SHIPPED / "progress.csv").stat().st_size > 0
+
+
+def test_baseline_and_teacher_shared_the_flat_phase_and_the_terrain_steps():
+    teacher, baseline = (json.loads((CHECKPOINTS / kind / "release.json").read_text()) for kind in ("teacher", "baseline"))
+    assert baseline["env_steps"] == teacher["env_steps"] and baseline["init_from"]["env_steps"] == teacher["init_from"]["env_steps"]
 
 
 def test_student_release_matches_its_onnx_and_names_its_teacher():
