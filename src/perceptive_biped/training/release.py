@@ -57,9 +57,10 @@ def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
         info["data"] = config["data"]
         index = Path(config["data"]) / "index.json"
         if index.exists():  # the dataset may live elsewhere now; its provenance is worth keeping when it is here
-            metadata = json.loads(index.read_text()).get("metadata", {})
+            dataset = json.loads(index.read_text())
+            metadata = dataset.get("metadata", {})
             info["teacher"], info["teacher_env_steps"] = metadata.get("teacher"), metadata.get("teacher_env_steps")
-            info["dataset_steps"] = sum(shard["steps"] * shard["envs"] for shard in json.loads(index.read_text())["shards"])
+            info["dataset_steps"] = sum(shard["steps"] * shard["envs"] for shard in dataset["shards"])
     state_json = checkpoint / ckpt.STATE_DIR / "state.json"
     if state_json.exists():
         info["wall_s"] = json.loads(state_json.read_text()).get("wall_s")
