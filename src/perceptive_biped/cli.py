@@ -39,6 +39,9 @@ class DemoArgs:
     checkpoint directory, or ``random`` for a random-action rollout of the bare environment."""
     out: Path = Path("demo")
     """Directory for the per-terrain MP4s and summary.json (policy demo)."""
+    difficulty: float = 0.4
+    """Curriculum difficulty in [0, 1] of the policy demo's terrains: 0.4 is about where the shipped
+    policies' training curricula stopped; the evaluation's terrain experiment uses 1."""
 
     num_envs: int = 8
     """Parallel environments."""
@@ -67,13 +70,13 @@ def run_policy_demo(args: DemoArgs) -> dict:
     from perceptive_biped.evaluation.policies import shipped_policy
 
     policy = shipped_policy() if args.policy == "shipped" else Path(args.policy)
-    print(f"demo: {policy} walking forward at 1 m/s for {args.steps} steps on each terrain")
+    print(f"demo: {policy} walking forward at 1 m/s for {args.steps} steps on each terrain at difficulty {args.difficulty}")
     args.out.mkdir(parents=True, exist_ok=True)
     rows = {}
     for terrain in tqdm(TERRAINS, desc="demo", unit="terrain", leave=False):
-        result = play(str(policy), terrain, video=args.out / f"{terrain}.mp4", steps=args.steps, seed=args.seed, width=480, height=360)
+        result = play(str(policy), terrain, video=args.out / f"{terrain}.mp4", steps=args.steps, seed=args.seed, width=480, height=360, difficulty=args.difficulty, frame_every=2)
         rows[terrain] = {"success": not result["fell"], "mean_speed_m_s": result["mean_speed_m_s"], "video": f"{terrain}.mp4"}
-    summary = {"policy": str(policy), "steps": args.steps, "terrains": rows}
+    summary = {"policy": str(policy), "steps": args.steps, "difficulty": args.difficulty, "terrains": rows}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"{'terrain':>16} | success | speed [m/s]")
     for terrain, row in rows.items():
@@ -537,6 +540,8 @@ class PlayArgs:
     """Draw the height samples (coloured by their noise for a student)."""
     size: float | None = None
     """Benchmark terrain size [m]: step height, trench width or stair rise."""
+    difficulty: float = 1.0
+    """Curriculum difficulty in [0, 1] of a training terrain."""
     seed: int = 0
     """Seed of the terrain."""
     interactive: bool = False
@@ -555,7 +560,7 @@ def run_play(args: PlayArgs) -> dict:
         return stats
     if args.video is None and args.filmstrip is None:
         raise SystemExit("give --video out.mp4 and/or --filmstrip out.png, or --interactive for the keyboard viewer")
-    result = play(args.policy, args.terrain, args.video, args.filmstrip, args.steps, args.show_heights, args.seed, args.size)
+    result = play(args.policy, args.terrain, args.video, args.filmstrip, args.steps, args.show_heights, args.seed, args.size, difficulty=args.difficulty)
     print(json.dumps(result))
     return result
 

@@ -99,7 +99,10 @@ def test_policy_demo_writes_a_video_per_terrain_and_a_summary(tmp_path, tiny_tea
     assert set(summary["terrains"]) == {"hills", "edges", "quantized_hills", "squares", "stairs", "flat"}
     for terrain in summary["terrains"]:
         assert (tmp_path / "demo" / f"{terrain}.mp4").stat().st_size > 1000
-    assert json.loads((tmp_path / "demo" / "summary.json").read_text())["steps"] == 6
+    saved = json.loads((tmp_path / "demo" / "summary.json").read_text())
+    assert saved["steps"] == 6 and saved["difficulty"] == 0.4
+    with pytest.raises(ValueError, match=r"difficulty must lie in \[0, 1\], got 1.5"):
+        run_demo(DemoArgs(policy=str(teacher), out=tmp_path / "demo2", steps=2, difficulty=1.5))
 
 
 def test_demo_picks_the_best_shipped_policy(tmp_path, monkeypatch, tiny_teacher):

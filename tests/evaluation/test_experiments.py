@@ -86,6 +86,10 @@ def test_play_writes_a_video_with_the_expected_frames_and_a_filmstrip(tmp_path):
     assert sum(1 for _ in reader) == 12
     strip = imageio.imread(tmp_path / "strip.png")
     assert strip.shape == (480, 6 * 640, 3)
+    sparse = play("zero", "flat", tmp_path / "sparse.mp4", steps=12, frame_every=3, difficulty=0.0)
+    assert (sparse["frames"], sparse["steps"]) == (4, 12) and sum(1 for _ in imageio.get_reader(tmp_path / "sparse.mp4")) == 4
+    with pytest.raises(ValueError, match="frame_every must be >= 1"):
+        play("zero", "flat", tmp_path / "x.mp4", frame_every=0)
 
 
 def test_denoise_runs_for_a_student_and_reports_error_per_mode(tmp_path):

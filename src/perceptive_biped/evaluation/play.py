@@ -18,19 +18,23 @@ BENCHMARK_TERRAINS = {"step": (step_terrain, 0.2), "trench": (trench_terrain, 0.
 PLAY_TERRAINS = TERRAIN_TYPES + tuple(BENCHMARK_TERRAINS)
 
 
-def terrain_heights(name: str, field, seed: int, size: float | None = None) -> np.ndarray:
-    """Heights of a training terrain (difficulty 1) or a benchmark terrain (default size, or ``size`` m)."""
+def terrain_heights(name: str, field, seed: int, size: float | None = None, difficulty: float = 1.0) -> np.ndarray:
+    """Heights [m] of a training terrain at curriculum ``difficulty`` in [0, 1] or of a benchmark
+    terrain (default size, or ``size`` m)."""
+    if not 0.0 <= difficulty <= 1.0:
+        raise ValueError(f"difficulty must lie in [0, 1], got {difficulty}")
     if name in BENCHMARK_TERRAINS:
         build, default = BENCHMARK_TERRAINS[name]
         return build(default if size is None else size, field).heights
     if name not in TERRAIN_TYPES:
         raise ValueError(f"unknown terrain {name!r}; allowed: {PLAY_TERRAINS}")
-    return generate_terrain(name, np.random.default_rng(seed), field, 1.0)
+    return generate_terrain(name, np.random.default_rng(seed), field, difficulty)
 
 
-def play_env(policy_spec: str, terrain: str, steps: int = 300, seed: int = 0, size: float | None = None):
-    """One evaluation env (2 kHz, no randomisation, nominal height noise) on ``terrain`` with
-    episodes of ``steps`` policy steps, and the loaded policy; clear errors for bad names."""
+def play_env(policy_spec: str, terrain: str, steps: int = 300, seed: int = 0, size: float | None = None, difficulty: float = 1.0):
+    """One evaluation env (2 kHz, no randomisation, nominal height noise) on ``terrain`` (training
+    terrains at ``difficulty``) with episodes of ``steps`` policy steps, and the loaded policy;
+    clear errors for bad names."""
     if terrain not in PLAY_TERRAINS:
         raise ValueError(f"unknown terrain {terrain!r}; allowed: {PLAY_TERRAINS}")
     if steps < 1:
@@ -43,7 +47,7 @@ def play_env(policy_spec: str, terrain: str, steps: int = 300, seed: int = 0, si
         height_noise=HeightNoiseConfig(forced_mode="nominal"),
     )
     env = CassieEnv(config, auto_reset=False)
-    env.set_terrain(np.array([0]), terrain_heights(terrain, config.model.height_field, seed, size)[None])
+    env.set_terrain(np.array([0]), terrain_heights(terrain, config.model.height_field, seed, size, difficulty)[None])
     return env, policy
 
 
@@ -59,14 +63,21 @@ def play(
     width: int = 640,
     height: int = 480,
     render: bool = True,
+    difficulty: float = 1.0,
+    frame_every: int = 1,
 ) -> dict:
-    """Walk ``policy_spec`` (checkpoint, random or zero) forward at 1 m/s over ``terrain``.
+    """Walk ``policy_spec`` (checkpoint, random or zero) forward at 1 m/s over ``terrain`` (a
+    training terrain at curriculum ``difficulty``, or a benchmark obstacle of ``size`` m).
 
-    Writes an MP4 (``video``) and/or a row of six frames (``filmstrip``). With ``show_heights``
+    Writes an MP4 (``video``, one frame every ``frame_every`` policy steps: software rendering of
+    the large height field costs ≈ 0.15 s per 480 × 360 frame) and/or a row of six frames
+    (``filmstrip``). With ``show_heights``
     the height samples are drawn, coloured green (left) / red (right), or for students from
     green (sample within 2 cm of the truth) to magenta (≥ 20 cm off) by their noise.
     """
-    env, policy = play_env(policy_spec, terrain, steps, seed, size)
+    if frame_every < 1:
+        raise ValueError(f"frame_every must be >= 1, got {frame_every}")
+    env, policy = play_env(policy_spec, terrain, steps, seed, size, difficulty)
     config = env.config
     from perceptive_biped.env.render import EnvRenderer
 
@@ -74,14 +85,13 @@ def play(
     renderer = EnvRenderer(env, 0, width=width, height=height) if render else None
     obs = env.reset()
     policy.reset(1)
-    frames, fell, distance = [], False, 0.0
-    for _ in range(steps):
+    frames, fell, distance, steps_done = [], False, 0.0, 0
+    for step in range(steps):
         actions = policy.act(obs)
-        if renderer is not None:
+        if renderer is not None and step % frame_every == 0:
             frames.append(renderer.render(_markers(env, obs) if show_heights else None))
-        else:
-            frames.append(None)
         obs, _, dones, extras = env.step(actions)
+        steps_done += 1
         if bool(extras["terminated"][0]):
             fell = True
         if bool(dones[0]):
@@ -93,18 +103,19 @@ def play(
         import imageio.v2 as imageio
 
         Path(video).parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(video, frames, fps=int(config.model.policy_hz), codec="libx264", macro_block_size=1)
+        imageio.mimwrite(video, frames, fps=config.model.policy_hz / frame_every, codec="libx264", macro_block_size=1)
     if filmstrip is not None:
         import imageio.v2 as imageio
 
         picks = np.linspace(0, len(frames) - 1, num=min(6, len(frames))).round().astype(int)
         Path(filmstrip).parent.mkdir(parents=True, exist_ok=True)
         imageio.imwrite(filmstrip, np.concatenate([frames[i] for i in picks], axis=1))
-    seconds = len(frames) * env.policy_dt_s
+    seconds = steps_done * env.policy_dt_s
     return {
         "policy": policy.name,
         "terrain": terrain,
         "frames": len(frames),
+        "steps": steps_done,
         "fell": fell,
         "distance_m": distance,
         "mean_speed_m_s": distance / seconds if seconds else 0.0,
