@@ -9,6 +9,7 @@ students see the nominal noise mode. Results are rows with ``policy``, ``conditi
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import json
@@ -68,7 +69,7 @@ def merge_results(parts: list[dict[str, dict]]) -> dict[str, dict]:
     for part in parts:
         for name, result in part.items():
             if name not in merged:
-                merged[name] = json.loads(json.dumps(result))
+                merged[name] = copy.deepcopy(result)
                 continue
             into = merged[name]
             for key in ("episodes", "seed"):

@@ -37,6 +37,14 @@ def _largest(rows: dict, threshold: float) -> str:
     return "none" if largest is None else f"{largest:.2f} m"
 
 
+def _success_cell(rows: dict, condition) -> str:
+    """Success (and pass, where there is one) of ``condition``, or a dash when it was not run."""
+    row = rows.get(condition)
+    if row is None:
+        return "–"
+    return f"{row['success_rate']:.2f}" + (f" (pass {row['pass_rate']:.2f})" if row.get("pass_rate") is not None else "")
+
+
 def headline_table(results: dict[str, dict]) -> list[str]:
     """Markdown table of the paper's headline figures next to every evaluated policy's values."""
     policies = list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
@@ -47,18 +55,14 @@ def headline_table(results: dict[str, dict]) -> list[str]:
         terrain, step, stair = (_rows_by(results.get(name), policy) for name in ("terrain", "step", "stair_descent"))
         others = [row for name, row in terrain.items() if name != "stairs"]
         lowest = min(others, key=lambda row: row["success_rate"]) if others else None
-
-        def value(rows: dict, key) -> str:
-            row = rows.get(key)
-            return "–" if row is None else f"{row['success_rate']:.2f}" + (f" (pass {row['pass_rate']:.2f})" if row.get("pass_rate") is not None else "")
-
         cells[policy] = [
             "–" if lowest is None else f"{lowest['success_rate']:.2f} ({lowest['condition']})",
-            value(terrain, "stairs"),
-            value(step, 0.3),
-            value(stair, 0.16),
+            _success_cell(terrain, "stairs"),
+            _success_cell(step, 0.3),
+            _success_cell(stair, 0.16),
+            _largest(step, 0.9) if step else "–",
+            _largest(stair, 0.95) if stair else "–",
         ]
-        cells[policy] += [_largest(step, 0.9) if step else "–", _largest(stair, 0.95) if stair else "–"]
     labels = [label for label, _ in PAPER_TARGETS] + ["largest step with every smaller one ≥ 0.90", "largest stair rise with every smaller one ≥ 0.95"]
     targets = [target for _, target in PAPER_TARGETS] + ["0.30 m", "0.16 m"]
     lines = ["## Headline figures against the paper", ""]
