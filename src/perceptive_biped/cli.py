@@ -226,6 +226,9 @@ class TrainCommand:
     """Start a new run from this checkpoint's actor (and matching critic) weights, e.g. a flat-ground teacher."""
     max_minutes: float | None = None
     """Stop (with a checkpoint) after this much wall time."""
+    threads: int | None = None
+    """MuJoCo and torch threads for this process; unlike --config.*-threads it also applies on --resume
+    (thread counts change speed, not results), e.g. to resume on a machine with fewer cores."""
     no_progress: bool = False
     """Disable the progress bar."""
 
@@ -361,7 +364,16 @@ def run_train(argv: list[str]) -> Path | None:
     )
     if command.max_minutes is not None and not command.max_minutes > 0:
         raise SystemExit(f"--max-minutes must be > 0, got {command.max_minutes}")
-    trainer = Trainer(command.config, command.run_dir, resume=command.resume, progress=not command.no_progress, init_from=command.init_from)
+    if command.threads is not None and command.threads < 0:
+        raise SystemExit(f"--threads must be >= 0 (0 = all cores), got {command.threads}")
+    trainer = Trainer(
+        command.config,
+        command.run_dir,
+        resume=command.resume,
+        progress=not command.no_progress,
+        init_from=command.init_from,
+        threads=command.threads,
+    )
     final = trainer.train(command.total_steps, max_seconds=None if command.max_minutes is None else 60 * command.max_minutes)
     if trainer.rank == 0:
         print(f"trained {trainer.env_steps} env steps in {trainer.wall_s / 60:.1f} min; checkpoint: {final}")

@@ -124,3 +124,13 @@ def test_demo_picks_the_best_shipped_policy(tmp_path, monkeypatch, tiny_teacher)
     # the real repository ships at least the flat-ground teacher
     monkeypatch.undo()
     assert policies.shipped_policy().name in policies.SHIPPED_ORDER
+
+
+def test_train_rejects_a_negative_thread_count(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "perceptive_biped.cli", "train", "teacher", "--run-dir", str(tmp_path / "run"), "--threads", "-1"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode != 0 and "--threads must be >= 0" in result.stderr
+    assert not (tmp_path / "run").exists()

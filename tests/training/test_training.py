@@ -258,3 +258,23 @@ def test_checkpoint_files_are_readable_by_others(tmp_path):
     directory = ckpt.save_checkpoint(tmp_path / "c", {"w": torch.zeros(2)}, {"kind": "teacher"})
     assert oct(directory.stat().st_mode)[-3:] == "755"
     assert oct((directory / "policy.safetensors").stat().st_mode)[-3:] == "644"
+
+
+def test_threads_override_applies_on_resume_and_leaves_results_unchanged(tmp_path):
+    import shutil
+
+    saved_threads = torch.get_num_threads()
+    try:
+        Trainer(tiny(), tmp_path / "one", progress=False).train(total_steps=32)
+        shutil.copytree(tmp_path / "one", tmp_path / "two")
+        resumed = {}
+        for name, threads in (("one", 1), ("two", 2)):
+            trainer = Trainer(tiny(), tmp_path / name, resume=True, progress=False, threads=threads)
+            assert (trainer.config.torch_threads, trainer.config.env.num_threads) == (threads, threads)
+            assert trainer.env.env.physics.num_threads == threads
+            trainer.train(total_steps=64)
+            resumed[name] = trainer.alg.actor.state_dict()
+        for key, value in resumed["one"].items():
+            torch.testing.assert_close(resumed["two"][key], value, rtol=1e-4, atol=1e-5)
+    finally:
+        torch.set_num_threads(saved_threads)

@@ -106,9 +106,12 @@ class Trainer:
         resume: bool = False,
         progress: bool = True,
         init_from: Path | None = None,
+        threads: int | None = None,
     ):
         """Build env, models and PPO; ``resume`` continues ``run_dir``'s latest checkpoint (its saved
-        config wins), ``init_from`` warm-starts a new run from another checkpoint's weights."""
+        config wins), ``init_from`` warm-starts a new run from another checkpoint's weights.
+        ``threads`` (0 = all cores) overrides the MuJoCo and torch thread counts of either config,
+        the saved one included: they change speed, not results."""
         self.rank, self.local_rank, self.world = distributed_context()
         if resume and init_from is not None:
             raise ValueError("give either resume or init_from, not both: a resumed run keeps its own weights")
@@ -120,6 +123,8 @@ class Trainer:
         if resume_from is not None:
             saved = json.loads((resume_from / ckpt.CONFIG_FILE).read_text())["train_config"]
             config = from_dict(TrainConfig, saved)
+        if threads is not None:
+            config = dataclasses.replace(config, torch_threads=threads, env=dataclasses.replace(config.env, num_threads=threads))
         self.config = config
         if self.world > 1 and not torch.distributed.is_initialized():
             backend = "nccl" if torch.device(config.device).type == "cuda" else "gloo"
