@@ -134,3 +134,31 @@ def test_train_rejects_a_negative_thread_count(tmp_path):
     )
     assert result.returncode != 0 and "--threads must be >= 0" in result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_ppo_update_kl_benchmark_sees_no_kl_before_the_first_gradient_step(tmp_path):
+    import dataclasses
+
+    from perceptive_biped.training.config import preset
+    from perceptive_biped.training.trainer import Trainer
+
+    config = preset("default", "teacher")
+    config = dataclasses.replace(
+        config,
+        env=dataclasses.replace(config.env, num_envs=4, num_threads=1),
+        ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=2, num_learning_epochs=2),
+    )
+    Trainer(config, tmp_path / "run", progress=False).train(total_steps=32)
+    before = sorted(p.name for p in (tmp_path / "run").rglob("*"))
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "ppo_update_kl.py"), "--run-dir", str(tmp_path / "run"), "--iterations", "2"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    # rollout and update evaluate the recurrent policy identically, so only gradient steps move it
+    assert report["first_minibatch_kl"] == [0.0, 0.0]
+    assert report["minibatches_per_update"] == 4 and all(len(update) == 4 for update in report["updates"])
+    assert report["median_minibatch_kl_after_first"] > 0
+    assert sorted(p.name for p in (tmp_path / "run").rglob("*")) == before  # the run itself is untouched
