@@ -74,7 +74,9 @@ def main() -> None:
                 "desired_kl": ppo.desired_kl,
                 "first_minibatch_kl": [update[0]["mean"] for update in updates],
                 "median_minibatch_kl_after_first": statistics.median(after_first) if after_first else None,
-                "fraction_above_2x_desired": sum(k > 2 * ppo.desired_kl for k in after_first) / max(len(after_first), 1),
+                "fraction_above_2x_desired": (
+                    sum(k > 2 * ppo.desired_kl for k in after_first) / max(len(after_first), 1) if ppo.desired_kl else None
+                ),
                 "learning_rates": sorted({round(r["lr"], 9) for update in updates for r in update}),
                 "updates": updates,
             }
