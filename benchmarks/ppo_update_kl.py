@@ -53,11 +53,8 @@ def main() -> None:
         for _ in range(args.iterations):
             trainer.apply_schedules()
             alg.train_mode()
+            obs, _ = trainer.collect_rollout(obs)
             with torch.inference_mode():
-                for _ in range(trainer.config.ppo.num_steps_per_env):
-                    actions = alg.act(obs)
-                    obs, rewards, dones, extras = trainer.env.step(actions)
-                    alg.process_env_step(obs, rewards, dones, extras)
                 alg.compute_returns(obs)
             alg.update()
             updates.append(records.copy())

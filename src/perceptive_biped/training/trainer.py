@@ -373,6 +373,19 @@ class Trainer:
         return synchronised
 
     # -- the loop -----------------------------------------------------------------------------
+    def collect_rollout(self, obs: TensorDict) -> tuple[TensorDict, list[dict]]:
+        """Act for ``num_steps_per_env`` policy steps into PPO's storage (returns not yet computed);
+        gives the last observations and each step's episode log (``extras["log"]``)."""
+        step_logs = []
+        with torch.inference_mode():
+            for _ in range(self.config.ppo.num_steps_per_env):
+                actions = self.alg.act(obs)
+                obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
+                obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
+                self.alg.process_env_step(obs, rewards, dones, extras)
+                step_logs.append(extras["log"])
+        return obs, step_logs
+
     def train(self, total_steps: int | None = None, max_seconds: float | None = None) -> Path | None:
         """Train until ``total_steps`` env steps (default: the schedule's total) or ``max_seconds`` of
         wall time, whichever comes first; returns the last checkpoint."""
@@ -399,18 +412,15 @@ class Trainer:
                     break
                 self.apply_schedules()
                 start = time.perf_counter()
+                obs, step_logs = self.collect_rollout(obs)
+                for log in step_logs:
+                    for key, value in log.items():
+                        episode_logs.setdefault(key, []).append(float(value))
+                    if "Episode/return" in log:
+                        returns_window.append(log["Episode/return"])
+                        lengths_window.append(log["Episode/length_steps"])
+                collect_s = time.perf_counter() - start
                 with torch.inference_mode():
-                    for _ in range(self.config.ppo.num_steps_per_env):
-                        actions = self.alg.act(obs)
-                        obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
-                        obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
-                        self.alg.process_env_step(obs, rewards, dones, extras)
-                        for key, value in extras["log"].items():
-                            episode_logs.setdefault(key, []).append(float(value))
-                        if "Episode/return" in extras["log"]:
-                            returns_window.append(extras["log"]["Episode/return"])
-                            lengths_window.append(extras["log"]["Episode/length_steps"])
-                    collect_s = time.perf_counter() - start
                     self.alg.compute_returns(obs)
                 losses = self.alg.update()
                 iteration_s = time.perf_counter() - start
