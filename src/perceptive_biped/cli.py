@@ -505,23 +505,30 @@ class ReportArgs:
 
     from_: Annotated[tuple[Path, ...], tyro.conf.UseAppendAction, tyro.conf.arg(name="from")] = ()
     """Directory with <experiment>.json files from `evaluate`; repeat for several."""
+    tag: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """Label per --from directory (give one for each, in order), appended to its policy names so
+    that evaluations of the same policies at two training stages sit side by side."""
     out: Path = Path("evaluation")
     """Report directory (merged JSON, CSV and figures are rewritten here when merging)."""
 
 
 def run_report(args: ReportArgs) -> Path:
     """Write ``out/report.md`` from the experiments found in the ``--from`` directories."""
-    from perceptive_biped.evaluation.experiments import load_results, merge_results, write_outputs
+    from perceptive_biped.evaluation.experiments import load_results, merge_results, tag_policies, write_outputs
     from perceptive_biped.evaluation.report import write_report
 
     sources = args.from_ or (args.out,)
+    if args.tag and len(args.tag) != len(sources):
+        raise SystemExit(f"--tag was given {len(args.tag)} time(s) for {len(sources)} --from director(ies); give one tag per --from, in order")
+    if args.tag and Path(args.out).resolve() in [Path(s).resolve() for s in sources]:
+        raise SystemExit(f"--out {args.out} is also a --from directory; with --tag, write the tagged report to a new directory")
     try:
         parts = []
-        for source in sources:
+        for k, source in enumerate(sources):
             found = load_results(source)
             if not found:
                 raise SystemExit(f"{source}: no <experiment>.json files found; run `perceptive-biped evaluate --out {source}` first")
-            parts.append(found)
+            parts.append(tag_policies(found, args.tag[k]) if args.tag else found)
         results = merge_results(parts)
     except ValueError as err:
         raise SystemExit(str(err)) from None

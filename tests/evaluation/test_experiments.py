@@ -140,3 +140,47 @@ def test_headline_table_reads_the_papers_figures_from_the_rows():
     assert table["30 cm step success"] == "0.92 (pass 0.82)"
     assert table["largest step with every smaller one ≥ 0.90"] == "0.20 m"  # 0.25 m breaks the run
     assert table["16 cm stair descent success"] == "–"
+
+
+def test_tags_put_two_evaluations_of_the_same_policy_side_by_side(tmp_path):
+    from perceptive_biped.cli import ReportArgs, run_report
+    from perceptive_biped.evaluation.experiments import tag_policies
+
+    for stage in ("early", "late"):
+        write_outputs(run_experiment("step", [load_eval_policy("zero")], episodes=2), tmp_path / stage)
+    with pytest.raises(SystemExit, match=r"policy \['zero'\] appears in more than one run"):
+        run_report(ReportArgs(from_=(tmp_path / "early", tmp_path / "late"), out=tmp_path / "merged"))
+    report = run_report(ReportArgs(from_=(tmp_path / "early", tmp_path / "late"), tag=("2.4M", "4.6M"), out=tmp_path / "merged"))
+    rows = json.loads((tmp_path / "merged" / "step.json").read_text())["results"]
+    assert [r["policy"] for r in rows] == ["zero 2.4M"] * 10 + ["zero 4.6M"] * 10
+    assert "| zero 4.6M | 0.3 |" in report.read_text()
+    assert json.loads((tmp_path / "early" / "step.json").read_text())["results"][0]["policy"] == "zero"  # sources untouched
+    with pytest.raises(SystemExit, match="--tag was given 1 time"):
+        run_report(ReportArgs(from_=(tmp_path / "early", tmp_path / "late"), tag=("2.4M",), out=tmp_path / "again"))
+    with pytest.raises(SystemExit, match="also a --from directory"):
+        run_report(ReportArgs(from_=(tmp_path / "early",), tag=("x",), out=tmp_path / "early"))
+    with pytest.raises(ValueError, match="tag ' ' is empty"):
+        tag_policies({}, " ")
+    denoise = {"denoise": {"results": [], "denoise": {"student": {"error_per_mode_m": {}}}}}
+    assert set(tag_policies(denoise, "x")["denoise"]["denoise"]) == {"student x"}
+
+
+def test_comparison_table_counts_conditions_and_standard_errors():
+    from perceptive_biped.evaluation.report import comparison_pairs, comparison_table
+
+    def row(policy, condition, success, sem):
+        return {"policy": policy, "condition": condition, "success_rate": success, "success_sem": sem, "pass_rate": None}
+
+    terrain = [row("student", "hills", 0.5, 0.03), row("baseline", "hills", 0.7, 0.04), row("student", "flat", 1.0, 0.0), row("baseline", "flat", 1.0, 0.0)]
+    step = [row("student", 0.3, 0.9, 0.03), row("baseline", 0.3, 0.2, 0.04)]
+    results = {"terrain": {"results": terrain}, "step": {"results": step}}
+    assert comparison_pairs(results) == [("student", "baseline")]
+    lines = comparison_table(results, "student", "baseline")
+    assert "* terrain: student ≥ baseline in 1 of 2 conditions; behind by more than 2 SE on hills." in lines
+    assert "* step: student ≥ baseline in 1 of 1 conditions." in lines
+    assert "| terrain | hills | 0.50 | 0.70 | -0.20 | -4.0 |" in lines  # −0.2 / √(0.03² + 0.04²)
+    assert "| terrain | flat | 1.00 | 1.00 | +0.00 |  |" in lines
+    assert "| step | 0.3 | 0.90 | 0.20 | +0.70 | +14.0 |" in lines
+    tagged = {"step": {"results": [dict(r, policy=r["policy"] + " late") for r in step] + [row("student early", 0.3, 0.1, 0.01)]}}
+    assert comparison_pairs(tagged) == [("student late", "baseline late")]
+    assert comparison_table({"command": {"results": []}}, "student", "baseline") == []

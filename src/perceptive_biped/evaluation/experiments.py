@@ -86,6 +86,21 @@ def merge_results(parts: list[dict[str, dict]]) -> dict[str, dict]:
     return {name: merged[name] for name in EXPERIMENTS if name in merged}
 
 
+def tag_policies(results: dict[str, dict], tag: str) -> dict[str, dict]:
+    """A copy of ``results`` with every policy renamed ``"<policy> <tag>"`` (rows and denoise
+    entries), so that two evaluations of the same policy names — say two training stages — can be
+    merged side by side. Raises ValueError for an empty or blank tag."""
+    if not tag.strip():
+        raise ValueError(f"tag {tag!r} is empty; give a short label such as '2.44M'")
+    tagged = copy.deepcopy(results)
+    for result in tagged.values():
+        for row in result["results"]:
+            row["policy"] = f"{row['policy']} {tag}"
+        if result.get("denoise"):
+            result["denoise"] = {f"{policy} {tag}": data for policy, data in result["denoise"].items()}
+    return tagged
+
+
 def load_results(out_dir: Path) -> dict[str, dict]:
     """Experiment results written by :func:`write_outputs` in ``out_dir`` (``<experiment>.json``),
     in suite order; experiments without a file are skipped."""

@@ -73,6 +73,53 @@ def headline_table(results: dict[str, dict]) -> list[str]:
     return lines + [""]
 
 
+COMPARED_EXPERIMENTS = ("terrain", "step", "stair_descent", "trench")
+"""Experiments in which issue 7 asks the student to be at least as good as the blind baseline."""
+
+
+def comparison_pairs(results: dict[str, dict]) -> list[tuple[str, str]]:
+    """(student, baseline) policy-name pairs present in ``results``: ``student`` with ``baseline``,
+    and a tagged ``student <tag>`` with ``baseline <tag>``."""
+    policies = list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
+    return [(p, "baseline" + p[len("student") :]) for p in policies if p.startswith("student") and "baseline" + p[len("student") :] in policies]
+
+
+def comparison_table(results: dict[str, dict], policy: str, against: str) -> list[str]:
+    """Markdown section comparing the success of ``policy`` with ``against`` in every condition of
+    the terrain, step, stair-descent and trench experiments.
+
+    Each row gives both success rates, their difference and that difference in standard errors,
+    z = (a − b) / √(SEₐ² + SE_b²) (blank when both SEs are 0); a summary line per experiment counts
+    the conditions where ``policy`` is at least as good and names those where it is behind by more
+    than 2 SE.
+    """
+    lines = [f"## {policy} against {against}", ""]
+    table = ["| experiment | condition | " + f"{policy} | {against} | difference | z |", "|---|---|---|---|---|---|"]
+    summary = []
+    for name in COMPARED_EXPERIMENTS:
+        mine, theirs = _rows_by(results.get(name), policy), _rows_by(results.get(name), against)
+        shared = [c for c in mine if c in theirs]
+        if not shared:
+            continue
+        at_least, clearly_behind = 0, []
+        for condition in shared:
+            a, b = mine[condition], theirs[condition]
+            difference = a["success_rate"] - b["success_rate"]
+            spread = (a["success_sem"] ** 2 + b["success_sem"] ** 2) ** 0.5
+            z = difference / spread if spread > 0 else None
+            at_least += difference >= 0
+            if z is not None and z < -2:
+                clearly_behind.append(str(condition))
+            table.append(
+                f"| {name} | {condition} | {a['success_rate']:.2f} | {b['success_rate']:.2f} | {difference:+.2f} | " + ("" if z is None else f"{z:+.1f}") + " |"
+            )
+        behind = f"; behind by more than 2 SE on {', '.join(clearly_behind)}" if clearly_behind else ""
+        summary.append(f"* {name}: {policy} ≥ {against} in {at_least} of {len(shared)} conditions{behind}.")
+    if not summary:
+        return []
+    return lines + summary + [""] + table + [""]
+
+
 def _fmt(value, sem=None) -> str:
     if value is None:
         return "–"
@@ -86,6 +133,8 @@ def write_report(results: dict[str, dict], out_dir: Path) -> Path:
     lines.append("Success = no fall in the 300-step episode (the paper's metric); pass = success and the pelvis ended beyond the obstacle's far edge. Values are means ± standard errors over exactly N episodes per condition, each with its own domain randomisation; students see nominal noise.")
     lines.append("")
     lines += headline_table(results)
+    for policy, against in comparison_pairs(results):
+        lines += comparison_table(results, policy, against)
     for name, result in results.items():
         lines += [f"## {name}", "", f"*Paper:* {PAPER_RESULTS.get(name, '')}", ""]
         lines.append(f"Episodes per condition: {result['episodes']}; wall time {result['wall_s']} s.")
