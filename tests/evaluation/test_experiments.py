@@ -178,9 +178,30 @@ def test_comparison_table_counts_conditions_and_standard_errors():
     lines = comparison_table(results, "student", "baseline")
     assert "* terrain: student ≥ baseline in 1 of 2 conditions; behind by more than 2 SE on hills." in lines
     assert "* step: student ≥ baseline in 1 of 1 conditions." in lines
+    step.append(row("student", 0.35, 0.1, 0.03)), step.append(row("baseline", 0.35, 0.5, 0.05))
+    assert "* step: student ≥ baseline in 1 of 2 conditions; behind by more than 2 SE on 35 cm." in comparison_table(results, "student", "baseline")
     assert "| terrain | hills | 0.50 | 0.70 | -0.20 | -4.0 |" in lines  # −0.2 / √(0.03² + 0.04²)
     assert "| terrain | flat | 1.00 | 1.00 | +0.00 |  |" in lines
-    assert "| step | 0.3 | 0.90 | 0.20 | +0.70 | +14.0 |" in lines
+    assert "| step | 30 cm | 0.90 | 0.20 | +0.70 | +14.0 |" in lines
     tagged = {"step": {"results": [dict(r, policy=r["policy"] + " late") for r in step] + [row("student early", 0.3, 0.1, 0.01)]}}
     assert comparison_pairs(tagged) == [("student late", "baseline late")]
     assert comparison_table({"command": {"results": []}}, "student", "baseline") == []
+
+
+def test_success_matrix_puts_policies_in_columns_in_percent():
+    from perceptive_biped.evaluation.report import success_matrix
+
+    def row(policy, condition, success, passed=None):
+        return {"policy": policy, "condition": condition, "success_rate": success, "pass_rate": passed}
+
+    results = {
+        "terrain": {"results": [row("a", "hills", 0.41), row("b", "hills", 0.535)]},
+        "step": {"results": [row("a", 0.15, 0.56, 0.5), row("b", 0.15, 0.83, 0.75), row("b", 0.2, 0.06, 0.05)]},
+        "command": {"results": [row("a", "v_x", 0.0)]},
+    }
+    lines = success_matrix(results)
+    assert lines[2] == "| experiment | condition | a | b |"
+    assert "| terrain | hills | 41 | 54 |" in lines
+    assert "| step | 15 cm | 56 (50) | 83 (75) |" in lines and "| step | 20 cm | – | 6 (5) |" in lines
+    assert not any("v_x" in line for line in lines)
+    assert success_matrix({}) == []

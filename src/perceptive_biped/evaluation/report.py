@@ -73,6 +73,37 @@ def headline_table(results: dict[str, dict]) -> list[str]:
     return lines + [""]
 
 
+def _condition_label(condition) -> str:
+    """``hills`` stays ``hills``; an obstacle size in metres becomes ``15 cm``."""
+    return f"{100 * condition:.0f} cm" if isinstance(condition, float) else str(condition)
+
+
+def success_matrix(results: dict[str, dict]) -> list[str]:
+    """Markdown table with one row per experiment condition and one column per policy: success in
+    percent, with pass in parentheses where the condition has an obstacle to pass (command and
+    denoise have no success rows and are left out)."""
+    policies = list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
+    rows = []
+    for name, result in results.items():
+        if name in ("command", "denoise"):
+            continue
+        by_policy = {policy: _rows_by(result, policy) for policy in policies}
+        for condition in dict.fromkeys(row["condition"] for row in result.get("results", [])):
+            cells = []
+            for policy in policies:
+                row = by_policy[policy].get(condition)
+                if row is None:
+                    cells.append("–")
+                    continue
+                passed = f" ({100 * row['pass_rate']:.0f})" if row.get("pass_rate") is not None else ""
+                cells.append(f"{100 * row['success_rate']:.0f}{passed}")
+            rows.append(f"| {name} | {_condition_label(condition)} | " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    header = ["## Success % (pass %) by condition", "", "| experiment | condition | " + " | ".join(policies) + " |", "|---|---|" + "---|" * len(policies)]
+    return header + rows + [""]
+
+
 COMPARED_EXPERIMENTS = ("terrain", "step", "stair_descent", "trench")
 """Experiments in which issue 7 asks the student to be at least as good as the blind baseline."""
 
@@ -109,9 +140,9 @@ def comparison_table(results: dict[str, dict], policy: str, against: str) -> lis
             z = difference / spread if spread > 0 else None
             at_least += difference >= 0
             if z is not None and z < -2:
-                clearly_behind.append(str(condition))
+                clearly_behind.append(_condition_label(condition))
             table.append(
-                f"| {name} | {condition} | {a['success_rate']:.2f} | {b['success_rate']:.2f} | {difference:+.2f} | " + ("" if z is None else f"{z:+.1f}") + " |"
+                f"| {name} | {_condition_label(condition)} | {a['success_rate']:.2f} | {b['success_rate']:.2f} | {difference:+.2f} | " + ("" if z is None else f"{z:+.1f}") + " |"
             )
         behind = f"; behind by more than 2 SE on {', '.join(clearly_behind)}" if clearly_behind else ""
         summary.append(f"* {name}: {policy} ≥ {against} in {at_least} of {len(shared)} conditions{behind}.")
@@ -133,6 +164,7 @@ def write_report(results: dict[str, dict], out_dir: Path) -> Path:
     lines.append("Success = no fall in the 300-step episode (the paper's metric); pass = success and the pelvis ended beyond the obstacle's far edge. Values are means ± standard errors over exactly N episodes per condition, each with its own domain randomisation; students see nominal noise.")
     lines.append("")
     lines += headline_table(results)
+    lines += success_matrix(results)
     for policy, against in comparison_pairs(results):
         lines += comparison_table(results, policy, against)
     for name, result in results.items():
