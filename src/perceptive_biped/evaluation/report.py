@@ -121,8 +121,8 @@ def comparison_table(results: dict[str, dict], policy: str, against: str) -> lis
 
     Each row gives both success rates, their difference and that difference in standard errors,
     z = (a − b) / √(SEₐ² + SE_b²) (blank when both SEs are 0); a summary line per experiment counts
-    the conditions where ``policy`` is at least as good and names those where it is behind by more
-    than 2 SE.
+    the conditions where ``policy`` is ahead, level and behind, and names those where it is behind
+    by more than 2 SE.
     """
     lines = [f"## {policy} against {against}", ""]
     table = ["| experiment | condition | " + f"{policy} | {against} | difference | z |", "|---|---|---|---|---|---|"]
@@ -132,20 +132,22 @@ def comparison_table(results: dict[str, dict], policy: str, against: str) -> lis
         shared = [c for c in mine if c in theirs]
         if not shared:
             continue
-        at_least, clearly_behind = 0, []
+        ahead = level = 0
+        clearly_behind = []
         for condition in shared:
             a, b = mine[condition], theirs[condition]
             difference = a["success_rate"] - b["success_rate"]
             spread = (a["success_sem"] ** 2 + b["success_sem"] ** 2) ** 0.5
             z = difference / spread if spread > 0 else None
-            at_least += difference >= 0
+            ahead, level = ahead + (difference > 0), level + (difference == 0)
             if z is not None and z < -2:
                 clearly_behind.append(_condition_label(condition))
             table.append(
                 f"| {name} | {_condition_label(condition)} | {a['success_rate']:.2f} | {b['success_rate']:.2f} | {difference:+.2f} | " + ("" if z is None else f"{z:+.1f}") + " |"
             )
         behind = f"; behind by more than 2 SE on {', '.join(clearly_behind)}" if clearly_behind else ""
-        summary.append(f"* {name}: {policy} ≥ {against} in {at_least} of {len(shared)} conditions{behind}.")
+        behind_count = len(shared) - ahead - level
+        summary.append(f"* {name}: {policy} ahead of {against} in {ahead}, level in {level}, behind in {behind_count} of {len(shared)} conditions{behind}.")
     if not summary:
         return []
     return lines + summary + [""] + table + [""]
