@@ -178,7 +178,7 @@ def test_comparison_table_counts_conditions_and_standard_errors():
     lines = comparison_table(results, "student", "baseline")
     assert "* terrain: student ahead of baseline in 0, level in 1, behind in 1 of 2 conditions; behind by more than 2 SE on hills." in lines
     assert "* step: student ahead of baseline in 1, level in 0, behind in 0 of 1 conditions." in lines
-    step.append(row("student", 0.35, 0.1, 0.03)), step.append(row("baseline", 0.35, 0.5, 0.05))
+    step += [row("student", 0.35, 0.1, 0.03), row("baseline", 0.35, 0.5, 0.05)]
     assert "* step: student ahead of baseline in 1, level in 0, behind in 1 of 2 conditions; behind by more than 2 SE on 35 cm." in comparison_table(results, "student", "baseline")
     assert "| terrain | hills | 0.50 | 0.70 | -0.20 | -4.0 |" in lines  # −0.2 / √(0.03² + 0.04²)
     assert "| terrain | flat | 1.00 | 1.00 | +0.00 |  |" in lines

@@ -23,6 +23,11 @@ PAPER_TARGETS = (
 """The paper's headline figures (success as the paper defines it) for its exteroceptive policy."""
 
 
+def _policies(results: dict[str, dict]) -> list[str]:
+    """Policy names in ``results``, in the order they first appear."""
+    return list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
+
+
 def _rows_by(result: dict | None, policy: str) -> dict:
     return {row["condition"]: row for row in (result or {}).get("results", []) if row["policy"] == policy}
 
@@ -47,7 +52,7 @@ def _success_cell(rows: dict, condition) -> str:
 
 def headline_table(results: dict[str, dict]) -> list[str]:
     """Markdown table of the paper's headline figures next to every evaluated policy's values."""
-    policies = list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
+    policies = _policies(results)
     if not policies:
         return []
     cells: dict[str, list[str]] = {}
@@ -82,7 +87,7 @@ def success_matrix(results: dict[str, dict]) -> list[str]:
     """Markdown table with one row per experiment condition and one column per policy: success in
     percent, with pass in parentheses where the condition has an obstacle to pass (command and
     denoise have no success rows and are left out)."""
-    policies = list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
+    policies = _policies(results)
     rows = []
     for name, result in results.items():
         if name in ("command", "denoise"):
@@ -111,7 +116,7 @@ COMPARED_EXPERIMENTS = ("terrain", "step", "stair_descent", "trench")
 def comparison_pairs(results: dict[str, dict]) -> list[tuple[str, str]]:
     """(student, baseline) policy-name pairs present in ``results``: ``student`` with ``baseline``,
     and a tagged ``student <tag>`` with ``baseline <tag>``."""
-    policies = list(dict.fromkeys(row["policy"] for result in results.values() for row in result.get("results", [])))
+    policies = _policies(results)
     return [(p, "baseline" + p[len("student") :]) for p in policies if p.startswith("student") and "baseline" + p[len("student") :] in policies]
 
 
