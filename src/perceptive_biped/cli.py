@@ -520,7 +520,8 @@ def run_report(args: ReportArgs) -> Path:
     sources = args.from_ or (args.out,)
     if args.tag and len(args.tag) != len(sources):
         raise SystemExit(f"--tag was given {len(args.tag)} time(s) for {len(sources)} --from director(ies); give one tag per --from, in order")
-    if args.tag and Path(args.out).resolve() in [Path(s).resolve() for s in sources]:
+    resolved_sources, resolved_out = [Path(s).resolve() for s in sources], Path(args.out).resolve()
+    if args.tag and resolved_out in resolved_sources:
         raise SystemExit(f"--out {args.out} is also a --from directory; with --tag, write the tagged report to a new directory")
     try:
         parts = []
@@ -532,7 +533,7 @@ def run_report(args: ReportArgs) -> Path:
         results = merge_results(parts)
     except ValueError as err:
         raise SystemExit(str(err)) from None
-    if [Path(s).resolve() for s in sources] != [Path(args.out).resolve()]:
+    if resolved_sources != [resolved_out]:
         for result in results.values():
             write_outputs(result, args.out)
     path = write_report(results, args.out)

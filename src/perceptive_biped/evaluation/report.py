@@ -117,7 +117,8 @@ def comparison_pairs(results: dict[str, dict]) -> list[tuple[str, str]]:
     """(student, baseline) policy-name pairs present in ``results``: ``student`` with ``baseline``,
     and a tagged ``student <tag>`` with ``baseline <tag>``."""
     policies = _policies(results)
-    return [(p, "baseline" + p[len("student") :]) for p in policies if p.startswith("student") and "baseline" + p[len("student") :] in policies]
+    pairs = [(p, "baseline" + p.removeprefix("student")) for p in policies if p.startswith("student")]
+    return [(student, baseline) for student, baseline in pairs if baseline in policies]
 
 
 def comparison_table(results: dict[str, dict], policy: str, against: str) -> list[str]:
