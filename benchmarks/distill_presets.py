@@ -68,7 +68,7 @@ def main() -> None:
     if args.dagger_teacher is not None:
         with tempfile.TemporaryDirectory() as run_dir:
             start = time.perf_counter()
-            config = DaggerConfig(total_steps=10**12, num_envs=args.dagger_envs)
+            config = DaggerConfig(total_steps=10**12, num_envs=args.dagger_envs, checkpoint_every_steps=10**12)  # one checkpoint, at the end
             rows = train_dagger(args.dagger_teacher, Path(run_dir), config, num_threads=args.torch_threads, progress=False, max_seconds=60 * args.minutes)
             elapsed = time.perf_counter() - start
             student, _ = load_student(next((Path(run_dir) / "checkpoints").glob("steps_*")))

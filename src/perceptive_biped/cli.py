@@ -245,12 +245,18 @@ class StudentCommand:
     """``dataset`` (the paper's offline distillation) or ``dagger`` (student rollouts, teacher labels)."""
     teacher: Path | None = None
     """Teacher checkpoint; dagger mode."""
+    init_from: Path | None = None
+    """Dagger mode: start from this student checkpoint (e.g. a dataset-distilled one) instead of from scratch."""
     config: "StudentTrainConfig" = None  # type: ignore[assignment]
     """Dataset-mode hyperparameters."""
     dagger: "DaggerConfig" = None  # type: ignore[assignment]
     """DAgger-mode hyperparameters."""
     resume: bool = False
-    """Dataset mode: continue --run-dir from its latest checkpoint (its saved config wins)."""
+    """Continue --run-dir from its latest checkpoint (its saved config wins; in dagger mode but for --dagger.total-steps)."""
+    threads: int | None = None
+    """MuJoCo (dagger mode) and torch threads for this process (0 = all cores)."""
+    max_minutes: float | None = None
+    """Dagger mode: stop (with a checkpoint) after this much wall time."""
     no_progress: bool = False
     """Disable the progress bar."""
 
@@ -311,6 +317,14 @@ def pop_preset(argv: list[str], allowed: tuple[str, ...], default: str = "defaul
     return name, rest
 
 
+def check_run_limits(max_minutes: float | None, threads: int | None) -> None:
+    """Exit with a clear message for a non-positive ``--max-minutes`` or a negative ``--threads``."""
+    if max_minutes is not None and not max_minutes > 0:
+        raise SystemExit(f"--max-minutes must be > 0, got {max_minutes}")
+    if threads is not None and threads < 0:
+        raise SystemExit(f"--threads must be >= 0 (0 = all cores), got {threads}")
+
+
 def run_train_student(argv: list[str]):
     """``perceptive-biped train student --data DIR --run-dir DIR [--preset default|paper] [--config.epochs N ...]``."""
     from perceptive_biped.training.distill import STUDENT_PRESETS, DaggerConfig, StudentTrainConfig, StudentTrainer, student_preset, train_dagger
@@ -323,14 +337,30 @@ def run_train_student(argv: list[str]):
         prog="perceptive-biped train student",
         default=StudentCommand(config=student_preset(preset_name), dagger=DaggerConfig()),
     )
+    if command.mode not in ("dataset", "dagger"):
+        raise SystemExit(f"--mode must be 'dataset' or 'dagger', got {command.mode!r}")
+    check_run_limits(command.max_minutes, command.threads)
+    if command.threads:  # 0 leaves torch's default, all cores
+        import torch
+
+        torch.set_num_threads(command.threads)
     if command.mode == "dagger":
         if command.teacher is None:
             raise SystemExit("--mode dagger needs --teacher CKPT")
-        rows = train_dagger(command.teacher, command.run_dir, command.dagger, progress=not command.no_progress)
-        print(json.dumps(rows[-1]))
+        rows = train_dagger(
+            command.teacher,
+            command.run_dir,
+            command.dagger,
+            num_threads=command.threads or 0,
+            progress=not command.no_progress,
+            max_seconds=None if command.max_minutes is None else 60 * command.max_minutes,
+            init_from=command.init_from,
+            resume=command.resume,
+        )
+        print(json.dumps(rows[-1] if rows else {"env_steps": command.dagger.total_steps, "note": "already trained"}))
         return rows
-    if command.mode != "dataset":
-        raise SystemExit(f"--mode must be 'dataset' or 'dagger', got {command.mode!r}")
+    if command.init_from is not None or command.max_minutes is not None:
+        raise SystemExit("--init-from and --max-minutes apply to --mode dagger only")
     if command.data is None:
         raise SystemExit("dataset mode needs --data DIR (from perceptive-biped collect)")
     trainer = StudentTrainer(command.config, command.data, command.run_dir, resume=command.resume)
@@ -362,10 +392,7 @@ def run_train(argv: list[str]) -> Path | None:
         prog=f"perceptive-biped train {policy}",
         default=TrainCommand(run_dir=Path("runs") / policy, config=defaults),
     )
-    if command.max_minutes is not None and not command.max_minutes > 0:
-        raise SystemExit(f"--max-minutes must be > 0, got {command.max_minutes}")
-    if command.threads is not None and command.threads < 0:
-        raise SystemExit(f"--threads must be >= 0 (0 = all cores), got {command.threads}")
+    check_run_limits(command.max_minutes, command.threads)
     trainer = Trainer(
         command.config,
         command.run_dir,

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from perceptive_biped.cli import DemoArgs, InfoArgs, run_demo, run_info
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -84,8 +86,17 @@ def test_collect_and_train_student_commands(tmp_path, tiny_teacher):
     assert run_collect(CollectArgs(teacher=teacher, out=tmp_path / "data", steps=64, num_envs=2, threads=1)) == {"train": 64, "test": 14}
     rows = run_train_student(["--data", str(tmp_path / "data"), "--run-dir", str(tmp_path / "s"), "--config.epochs", "2", "--no-progress"])
     assert rows[-1]["epoch"] == 2
-    rows = run_train_student(["--mode", "dagger", "--teacher", str(teacher), "--run-dir", str(tmp_path / "d"), "--dagger.total-steps", "40", "--dagger.num-envs", "2", "--dagger.tbptt-steps", "10", "--no-progress"])
+    dagger = ["--mode", "dagger", "--teacher", str(teacher), "--run-dir", str(tmp_path / "d"), "--dagger.num-envs", "2", "--dagger.tbptt-steps", "10", "--threads", "1", "--no-progress"]
+    distilled = tmp_path / "s" / "checkpoints" / "epoch_0002"
+    rows = run_train_student([*dagger, "--dagger.total-steps", "40", "--init-from", str(distilled), "--max-minutes", "5"])
     assert rows[-1]["env_steps"] == 40
+    rows = run_train_student([*dagger, "--dagger.total-steps", "60", "--resume"])
+    assert [r["env_steps"] for r in rows] == [60]
+    assert json.loads((tmp_path / "d" / "checkpoints" / "steps_000000060" / "config.json").read_text())["init_from"]["epoch"] == 2
+    with pytest.raises(SystemExit, match="dagger only"):
+        run_train_student(["--data", str(tmp_path / "data"), "--run-dir", str(tmp_path / "s2"), "--init-from", str(distilled)])
+    with pytest.raises(SystemExit, match="--max-minutes must be > 0"):
+        run_train_student([*dagger, "--max-minutes", "0"])
 
 
 def test_policy_demo_writes_a_video_per_terrain_and_a_summary(tmp_path, tiny_teacher):

@@ -1,6 +1,7 @@
 """Dataset round trip, collection and distillation end to end (tiny, on CPU)."""
 
 import csv
+import dataclasses
 import importlib.util
 import json
 
@@ -101,6 +102,85 @@ def test_dagger_mode_trains_on_student_rollouts_and_checkpoints(tmp_path, tiny_t
     assert rows[-1]["loss"] < rows[0]["loss"]
     student, saved = load_student(tmp_path / "dagger" / "checkpoints" / "steps_000000240")
     assert saved["env_steps"] == 240
+
+
+def _dagger_weights(run_dir):
+    return load_student(run_dir / "checkpoints" / open(run_dir / "checkpoints" / "latest").read().strip())[0].state_dict()
+
+
+def test_dagger_resume_continues_exactly_as_the_uninterrupted_run(tmp_path, tiny_teacher):
+    from perceptive_biped.training.distill import DaggerConfig, train_dagger
+    from perceptive_biped.training.checkpoint import latest_checkpoint
+
+    teacher = tiny_teacher()
+    config = DaggerConfig(total_steps=240, num_envs=4, tbptt_steps=10, checkpoint_every_steps=120)
+    whole = train_dagger(teacher, tmp_path / "whole", config, num_threads=1, progress=False)
+    assert sorted(p.name for p in (tmp_path / "whole" / "checkpoints").iterdir() if p.is_dir()) == ["steps_000000120", "steps_000000240"]
+    first = train_dagger(teacher, tmp_path / "split", dataclasses.replace(config, total_steps=120), num_threads=1, progress=False)
+    assert [r["env_steps"] for r in first] == [40, 80, 120]
+    # a resumed run takes --dagger.total-steps from the command, everything else from the checkpoint
+    rest = train_dagger(teacher, tmp_path / "split", dataclasses.replace(config, learning_rate=0.5), num_threads=1, progress=False, resume=True)
+    assert [r["env_steps"] for r in rest] == [160, 200, 240]
+    assert [r["loss"] for r in first + rest] == [r["loss"] for r in whole]
+    whole_weights, split_weights = _dagger_weights(tmp_path / "whole"), _dagger_weights(tmp_path / "split")
+    assert all(torch.equal(whole_weights[k], split_weights[k]) for k in whole_weights)
+    with open(tmp_path / "split" / "progress.csv") as handle:
+        assert [int(r["env_steps"]) for r in csv.DictReader(handle)] == [40, 80, 120, 160, 200, 240]
+    assert latest_checkpoint(tmp_path / "split").name == "steps_000000240"
+    assert train_dagger(teacher, tmp_path / "split", config, num_threads=1, progress=False, resume=True) == []
+
+
+def test_dagger_starts_from_a_distilled_student_and_releases(tmp_path, tiny_teacher):
+    from perceptive_biped.policies.student import StudentPolicy
+    from perceptive_biped.training import checkpoint as ckpt
+    from perceptive_biped.training.distill import DaggerConfig, DaggerTrainer
+
+    teacher = tiny_teacher()
+    torch.manual_seed(5)
+    initial = StudentPolicy()
+    initial.set_normalization(torch.full((44,), 0.5), torch.full((44,), 2.0))
+    ckpt.save_checkpoint(tmp_path / "distilled", initial.state_dict(), {"kind": "student", "epoch": 3})
+    config = DaggerConfig(total_steps=80, num_envs=4, tbptt_steps=10)
+    trainer = DaggerTrainer(teacher, tmp_path / "dagger", config, num_threads=1, init_from=tmp_path / "distilled")
+    assert all(torch.equal(value, initial.state_dict()[k]) for k, value in trainer.student.state_dict().items())
+    trainer.train(progress=False)
+    student, saved = load_student(tmp_path / "dagger" / "checkpoints" / "steps_000000080")
+    assert saved["init_from"] == {"path": str(tmp_path / "distilled"), "epoch": 3, "env_steps": None}
+    assert saved["teacher"] == str(teacher) and saved["env_steps"] == 80
+    assert torch.equal(student.proprio_mean, torch.full((44,), 0.5))  # the distilled student's normalisation is kept
+    assert not torch.equal(student.action_head.weight, initial.action_head.weight)
+    if importlib.util.find_spec("onnx") is not None:
+        shipped = release(tmp_path / "dagger" / "checkpoints" / "steps_000000080", tmp_path / "shipped", tmp_path / "dagger")
+        info = json.loads((shipped / "release.json").read_text())
+        assert info["env_steps"] == 80 and info["init_from"]["epoch"] == 3
+        with open(shipped / "progress.csv") as handle:
+            assert [int(r["env_steps"]) for r in csv.DictReader(handle)] == [40, 80]
+        assert (shipped / "training_curves.png").stat().st_size > 0
+
+
+def test_dagger_rejects_bad_starts_and_configs(tmp_path, tiny_teacher):
+    from perceptive_biped.training import checkpoint as ckpt
+    from perceptive_biped.training.distill import DaggerConfig, DaggerTrainer
+
+    teacher = tiny_teacher()
+    config = DaggerConfig(total_steps=40, num_envs=2, tbptt_steps=10)
+    with pytest.raises(FileNotFoundError, match="names no checkpoint"):
+        DaggerTrainer(teacher, tmp_path / "empty", config, num_threads=1, resume=True)
+    with pytest.raises(ckpt.CheckpointError, match="not a student"):
+        DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1, init_from=teacher)
+    with pytest.raises(ValueError, match="needs a teacher"):
+        DaggerTrainer(tiny_teacher("baseline", "baseline"), tmp_path / "d", config, num_threads=1)
+    DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1).train(progress=False)
+    with pytest.raises(ValueError, match="not both"):
+        DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1, init_from=teacher, resume=True)
+    ckpt.save_checkpoint(tmp_path / "dataset_run" / "checkpoints" / "epoch_0001", {}, {"kind": "student", "epoch": 1}, {"optimizer": {"state": {}, "param_groups": []}})
+    ckpt.mark_latest(tmp_path / "dataset_run", tmp_path / "dataset_run" / "checkpoints" / "epoch_0001")
+    with pytest.raises(ckpt.CheckpointError, match="not a DAgger student checkpoint"):
+        DaggerTrainer(teacher, tmp_path / "dataset_run", config, num_threads=1, resume=True)
+    with pytest.raises(ValueError, match="checkpoint_every_steps"):
+        DaggerConfig(checkpoint_every_steps=0)
+    with pytest.raises(ValueError, match="learning_rate"):
+        DaggerConfig(learning_rate=0.0)
 
 
 def test_student_presets():

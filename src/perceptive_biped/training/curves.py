@@ -54,7 +54,9 @@ def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None
 
 
 def plot_student_curves(progress_csv: Path, out: Path, title: str | None = None) -> Path:
-    """Plot a distillation run's train and test losses (action, reconstruction) per epoch; returns ``out``."""
+    """Plot a distillation run's losses (action, reconstruction MSE) and return ``out``: train and
+    test per epoch for the dataset method, the losses on the student's own rollouts per env step
+    for DAgger."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -64,16 +66,17 @@ def plot_student_curves(progress_csv: Path, out: Path, title: str | None = None)
         rows = list(csv.DictReader(handle))
     if not rows:
         raise ValueError(f"{progress_csv} has no rows yet")
-    epochs = [int(r["epoch"]) for r in rows]
+    x_column = "epoch" if "epoch" in rows[0] else "env_steps"
+    xs = [int(float(r[x_column])) for r in rows]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, term in zip(axes, ("action", "reconstruction")):
-        for split in ("train", "test"):
-            key = f"{split}_{term}"
+        for key, label in ((f"train_{term}", "train"), (f"test_{term}", "test"), (term, "student rollouts")):
             if key in rows[0]:
-                ax.plot(epochs, [float(r[key]) for r in rows], label=split)
-        ax.set(title=f"{term} MSE", xlabel="epoch", yscale="log")
+                ax.plot(xs, [float(r[key]) for r in rows], label=label)
+        ax.set(title=f"{term} MSE", xlabel=x_column.replace("_", " "), yscale="log")
         ax.legend()
-    fig.suptitle(f"{title or Path(progress_csv).parent.name}: {epochs[-1]} epochs, {float(rows[-1]['wall_s']) / 3600:.2f} h")
+    extent = f"{xs[-1]} epochs" if x_column == "epoch" else f"{xs[-1]:,} env steps"
+    fig.suptitle(f"{title or Path(progress_csv).parent.name}: {extent}, {float(rows[-1]['wall_s']) / 3600:.2f} h")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)

@@ -287,6 +287,9 @@ class DaggerConfig:
 
     Losses are those of the dataset method; gradients flow through ``tbptt_steps`` steps before
     each optimizer step (truncated backpropagation through time), then the states are detached.
+    Every ``checkpoint_every_steps`` env steps (and at the end) the run writes a checkpoint and
+    ends all episodes, so that a run resumed from any checkpoint continues exactly as the
+    uninterrupted run did.
     """
 
     total_steps: int = 1_000_000
@@ -294,69 +297,203 @@ class DaggerConfig:
     tbptt_steps: int = 32
     learning_rate: float = 1e-3
     reconstruction_weight: float = 0.5
+    checkpoint_every_steps: int = 100_000
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if min(self.total_steps, self.num_envs, self.tbptt_steps) < 1:
-            raise ValueError("DaggerConfig: total_steps, num_envs and tbptt_steps must be >= 1")
+        counts = {k: getattr(self, k) for k in ("total_steps", "num_envs", "tbptt_steps", "checkpoint_every_steps")}
+        bad = {k: v for k, v in counts.items() if v < 1}
+        if bad:
+            raise ValueError(f"DaggerConfig: {bad} must be >= 1")
+        if not self.learning_rate > 0:
+            raise ValueError(f"DaggerConfig: learning_rate must be > 0, got {self.learning_rate}")
+
+
+class DaggerTrainer:
+    """DAgger: the student drives the envs, the teacher labels each visited state.
+
+    Started from scratch or, with ``init_from``, from a dataset-distilled student, which then
+    learns on the states its own mistakes lead to (the covariate shift the dataset method leaves).
+    """
+
+    def __init__(
+        self,
+        teacher: Path,
+        run_dir: Path,
+        config: DaggerConfig,
+        num_threads: int = 0,
+        init_from: Path | None = None,
+        resume: bool = False,
+    ):
+        """Build the envs, the teacher and the student. ``resume`` continues ``run_dir``'s latest
+        checkpoint (its saved config wins, except ``total_steps``, taken from ``config``)."""
+        from perceptive_biped.training.trainer import load_policy
+
+        self.run_dir = Path(run_dir)
+        resume_from = ckpt.latest_checkpoint(self.run_dir) if resume else None
+        if resume and resume_from is None:
+            raise FileNotFoundError(f"--resume given but {self.run_dir}/checkpoints/latest names no checkpoint")
+        if resume_from is not None and init_from is not None:
+            raise ValueError("give --init-from (start a run from a student) or --resume (continue this run), not both")
+        saved = ckpt.load_checkpoint(resume_from, training_state=True) if resume_from is not None else None
+        if saved is not None:
+            if saved["config"].get("kind") != "student" or "dagger_config" not in saved["config"]:
+                raise ckpt.CheckpointError(f"{resume_from} is not a DAgger student checkpoint")
+            config = dataclasses.replace(from_dict(DaggerConfig, saved["config"]["dagger_config"]), total_steps=config.total_steps)
+        self.config = config
+        self.teacher_path = Path(teacher)
+        self.actor, teacher_config = load_policy(self.teacher_path)
+        if teacher_config.get("kind") != "teacher":
+            raise ValueError(f"{teacher} is a {teacher_config.get('kind')!r} checkpoint; DAgger needs a teacher")
+        torch.manual_seed(config.seed)
+        self.env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads))
+        self.student = StudentPolicy()
+        self.init_from = None
+        if init_from is not None:
+            initial, initial_config = load_student(Path(init_from))
+            self.student.load_state_dict(initial.state_dict())
+            self.init_from = {"path": str(init_from), "epoch": initial_config.get("epoch"), "env_steps": initial_config.get("env_steps")}
+        elif hasattr(self.actor.obs_normalizer, "_mean"):
+            self.student.set_normalization(self.actor.obs_normalizer.mean, self.actor.obs_normalizer.std)
+        self.student.train()
+        self.optimizer = torch.optim.Adam(self.student.parameters(), lr=config.learning_rate)
+        self.env_steps, self.updates, self.wall_s = 0, 0, 0.0
+        if saved is not None:
+            self._restore(resume_from, saved)
+
+    def _restore(self, directory: Path, data: dict) -> None:
+        ckpt.load_module_state(self.student, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
+        try:
+            self.optimizer.load_state_dict(data["optimizer"])
+        except (ValueError, KeyError) as err:
+            raise ckpt.CheckpointError(f"{directory}: optimizer state does not match the student: {err}") from err
+        state = data["json"]
+        self.env_steps, self.updates, self.wall_s = state["env_steps"], state["updates"], state["wall_s"]
+        self.init_from = data["config"].get("init_from")
+        self.env.rng.bit_generator.state = state["numpy_rng"]
+        self.env.curriculum.load_state_dict(state["curriculum"])
+        self.env.diverged_total = state["diverged_total"]
+        torch.set_rng_state(data["rng_tensors"]["torch"])
+        if self.env.height_noise is not None and "noise" in data["rng_tensors"]:
+            self.env.height_noise.generator.set_state(data["rng_tensors"]["noise"])
+        ckpt.drop_rows_after(self.run_dir / "progress.csv", "env_steps", self.env_steps)  # rows logged after the checkpoint
+
+    def save(self) -> Path:
+        """Checkpoint the student, the optimizer and every RNG state as ``steps_<env steps>``."""
+        directory = self.run_dir / "checkpoints" / f"steps_{self.env_steps:09d}"
+        rng_tensors = {"torch": torch.get_rng_state()}
+        if self.env.height_noise is not None:
+            rng_tensors["noise"] = self.env.height_noise.generator.get_state()
+        config = {
+            "kind": "student",
+            "epoch": None,
+            "env_steps": self.env_steps,
+            "dagger_config": to_dict(self.config),
+            "teacher": str(self.teacher_path),
+            "init_from": self.init_from,
+        }
+        training_state = {
+            "critic": {},
+            "optimizer": self.optimizer.state_dict(),
+            "rng_tensors": rng_tensors,
+            "json": {
+                "env_steps": self.env_steps,
+                "updates": self.updates,
+                "wall_s": self.wall_s,
+                "numpy_rng": self.env.rng.bit_generator.state,
+                "curriculum": self.env.curriculum.state_dict(),
+                "diverged_total": self.env.diverged_total,
+            },
+        }
+        ckpt.save_checkpoint(directory, self.student.state_dict(), config, training_state)
+        ckpt.mark_latest(self.run_dir, directory)
+        return directory
+
+    def _log(self, rows: list[dict]) -> None:
+        path = self.run_dir / "progress.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            if new:
+                writer.writeheader()
+            writer.writerows(rows)
+
+    def train(self, progress: bool = True, max_seconds: float | None = None) -> list[dict]:
+        """Run until ``config.total_steps`` env steps (counting those before a resume) or
+        ``max_seconds`` of wall time; returns one row per optimizer update made now (env steps,
+        wall time in s, losses)."""
+        from tqdm import tqdm
+
+        config = self.config
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        ckpt.write_json_atomic(self.run_dir / "config.json", to_dict(config))
+        rows, pending = [], []
+        start, wall_at_start = time.perf_counter(), self.wall_s
+        chunk_steps = config.tbptt_steps * config.num_envs
+        next_checkpoint = (self.env_steps // config.checkpoint_every_steps + 1) * config.checkpoint_every_steps
+        bar = tqdm(total=config.total_steps, initial=self.env_steps, desc="dagger", unit="step", unit_scale=True, disable=not progress)
+        obs, state = self._start_episodes()
+        while self.env_steps < config.total_steps and (max_seconds is None or time.perf_counter() - start < max_seconds):
+            outputs, targets, clean = [], [], []
+            for _ in range(config.tbptt_steps):
+                with torch.no_grad():
+                    label = self.actor(TensorDict({g: obs[g] for g in ("proprioception", "heights")}, batch_size=[config.num_envs]))
+                out, state = self.student(obs["proprioception"], obs["noisy_heights"], state)
+                outputs.append(out)
+                targets.append(label)
+                clean.append(obs["heights"])
+                obs, _, dones, _ = self.env.step(out["actions"].detach())
+                self.actor.reset(dones.long())
+                state = state.reset(dones)
+            stacked = {k: torch.stack([o[k] for o in outputs]) for k in ("actions", "reconstruction")}
+            mask = torch.ones(config.tbptt_steps, config.num_envs)
+            losses = distillation_loss(stacked, torch.stack(targets), torch.stack(clean), mask, config.reconstruction_weight)
+            self.optimizer.zero_grad()
+            losses["loss"].backward()
+            self.optimizer.step()
+            state = StudentState(*(t.detach() for t in (state.gru1, state.gru2, state.lstm_h, state.lstm_c)))
+            self.env_steps += chunk_steps
+            self.updates += 1
+            self.wall_s = wall_at_start + time.perf_counter() - start
+            bar.update(chunk_steps)
+            row = {"env_steps": self.env_steps, "wall_s": round(self.wall_s, 3), **{k: float(v.detach()) for k, v in losses.items()}}
+            rows.append(row)
+            pending.append(row)
+            if self.env_steps >= next_checkpoint and self.env_steps < config.total_steps:
+                self._checkpoint(pending)
+                pending = []
+                next_checkpoint += config.checkpoint_every_steps
+                obs, state = self._start_episodes()
+        bar.close()
+        if pending or not ckpt.latest_checkpoint(self.run_dir):
+            self._checkpoint(pending)
+        return rows
+
+    def _checkpoint(self, rows: list[dict]) -> None:
+        if rows:
+            self._log(rows)
+        self.save()
+
+    def _start_episodes(self) -> tuple[TensorDict, StudentState]:
+        # every checkpoint ends all episodes, so a resumed run starts from the same state
+        obs = self.env.reset()
+        self.actor.reset()
+        return obs, self.student.initial_state(self.config.num_envs)
 
 
 def train_dagger(
-    teacher: Path, run_dir: Path, config: DaggerConfig, num_threads: int = 0, progress: bool = True, max_seconds: float | None = None
+    teacher: Path,
+    run_dir: Path,
+    config: DaggerConfig,
+    num_threads: int = 0,
+    progress: bool = True,
+    max_seconds: float | None = None,
+    init_from: Path | None = None,
+    resume: bool = False,
 ) -> list[dict]:
-    """Train a student on its own rollouts labelled by the teacher; returns one row per update.
-    Stops after ``config.total_steps`` env steps or ``max_seconds`` of wall time."""
-    from tqdm import tqdm
-
-    from perceptive_biped.training.trainer import load_policy
-
-    actor, teacher_config = load_policy(Path(teacher))
-    if teacher_config.get("kind") != "teacher":
-        raise ValueError(f"{teacher} is a {teacher_config.get('kind')!r} checkpoint; DAgger needs a teacher")
-    torch.manual_seed(config.seed)
-    env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads))
-    student = StudentPolicy()
-    if hasattr(actor.obs_normalizer, "_mean"):
-        student.set_normalization(actor.obs_normalizer.mean, actor.obs_normalizer.std)
-    optimizer = torch.optim.Adam(student.parameters(), lr=config.learning_rate)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    obs = env.reset()
-    actor.reset()
-    state = student.initial_state(config.num_envs)
-    rows, steps, start = [], 0, time.perf_counter()
-    bar = tqdm(total=config.total_steps, desc="dagger", unit="step", unit_scale=True, disable=not progress)
-    while steps < config.total_steps and (max_seconds is None or time.perf_counter() - start < max_seconds):
-        outputs, targets, clean, masks = [], [], [], []
-        for _ in range(config.tbptt_steps):
-            with torch.no_grad():
-                label = actor(TensorDict({g: obs[g] for g in ("proprioception", "heights")}, batch_size=[config.num_envs]))
-            out, state = student(obs["proprioception"], obs["noisy_heights"], state)
-            outputs.append(out)
-            targets.append(label)
-            clean.append(obs["heights"])
-            obs, _, dones, _ = env.step(out["actions"].detach())
-            actor.reset(dones.long())
-            state = state.reset(dones)
-            masks.append(torch.ones(config.num_envs))
-        stacked = {k: torch.stack([o[k] for o in outputs]) for k in ("actions", "reconstruction")}
-        losses = distillation_loss(stacked, torch.stack(targets), torch.stack(clean), torch.stack(masks), config.reconstruction_weight)
-        optimizer.zero_grad()
-        losses["loss"].backward()
-        optimizer.step()
-        state = StudentState(*(t.detach() for t in (state.gru1, state.gru2, state.lstm_h, state.lstm_c)))
-        steps += config.tbptt_steps * config.num_envs
-        bar.update(config.tbptt_steps * config.num_envs)
-        rows.append({"env_steps": steps, "wall_s": round(time.perf_counter() - start, 3), **{k: float(v.detach()) for k, v in losses.items()}})
-    bar.close()
-    with open(run_dir / "progress.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    directory = run_dir / "checkpoints" / f"steps_{steps:09d}"
-    ckpt.save_checkpoint(directory, student.state_dict(), {"kind": "student", "epoch": None, "dagger_config": to_dict(config), "env_steps": steps})
-    ckpt.mark_latest(run_dir, directory)
-    return rows
+    """Train a student with DAgger (:class:`DaggerTrainer`); returns one row per update."""
+    trainer = DaggerTrainer(teacher, run_dir, config, num_threads=num_threads, init_from=init_from, resume=resume)
+    return trainer.train(progress=progress, max_seconds=max_seconds)
 
 
 def load_student(directory: Path) -> tuple[StudentPolicy, dict]:

@@ -64,7 +64,7 @@ def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
     state_json = checkpoint / ckpt.STATE_DIR / "state.json"
     if state_json.exists():
         info["wall_s"] = json.loads(state_json.read_text()).get("wall_s")
-    if info["init_from"] and info["env_steps"] is not None:
+    if info["init_from"] and info["env_steps"] is not None and info["init_from"].get("env_steps") is not None:
         info["env_steps_including_init"] = info["env_steps"] + info["init_from"]["env_steps"]
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
@@ -75,7 +75,10 @@ def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
         os.rmdir(tmp / "policy")
         export_checkpoint(tmp, tmp / "policy.onnx")
         if run_dir is not None and (Path(run_dir) / "progress.csv").exists():
-            column, last = ("epoch", config["epoch"]) if student else ("iteration", config["iteration"])
+            if student:  # dataset-mode students count epochs, DAgger students env steps
+                column, last = ("epoch", config["epoch"]) if config.get("epoch") is not None else ("env_steps", config["env_steps"])
+            else:
+                column, last = ("iteration", config["iteration"])
             rows = curve_rows(Path(run_dir) / "progress.csv", column, last)
             with open(tmp / "progress.csv", "w", newline="") as handle:
                 writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
