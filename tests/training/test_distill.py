@@ -118,6 +118,8 @@ def test_dagger_resume_continues_exactly_as_the_uninterrupted_run(tmp_path, tiny
     assert sorted(p.name for p in (tmp_path / "whole" / "checkpoints").iterdir() if p.is_dir()) == ["steps_000000120", "steps_000000240"]
     first = train_dagger(teacher, tmp_path / "split", dataclasses.replace(config, total_steps=120), num_threads=1, progress=False)
     assert [r["env_steps"] for r in first] == [40, 80, 120]
+    with open(tmp_path / "split" / "progress.csv", "a") as handle:  # a row a killed run logged after its checkpoint
+        handle.write("160,1.0,9.0,9.0,9.0\n")
     # a resumed run takes --dagger.total-steps from the command, everything else from the checkpoint
     rest = train_dagger(teacher, tmp_path / "split", dataclasses.replace(config, learning_rate=0.5), num_threads=1, progress=False, resume=True)
     assert [r["env_steps"] for r in rest] == [160, 200, 240]

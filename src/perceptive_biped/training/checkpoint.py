@@ -203,6 +203,19 @@ def mark_latest(run_dir: Path, checkpoint: Path) -> None:
     os.replace(tmp, pointer)
 
 
+def append_progress_row(csv_path: Path, row: dict) -> None:
+    """Append one row to a progress CSV, writing the header (the row's keys) when the file is new."""
+    import csv
+
+    csv_path = Path(csv_path)
+    new = not csv_path.exists()
+    with open(csv_path, "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
 def drop_rows_after(csv_path: Path, column: str, last: float) -> int:
     """Rewrite a progress CSV atomically without the rows whose ``column`` exceeds ``last`` (the
     rows a killed run logged after its last checkpoint); returns how many were dropped."""

@@ -14,7 +14,6 @@ teacher trainer.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import time
 from pathlib import Path
@@ -270,13 +269,7 @@ class StudentTrainer:
             if self.test_data is not None:
                 row.update({f"test_{k}": v for k, v in self.evaluate(self.test_data).items()})
             rows.append(row)
-            path = self.run_dir / "progress.csv"
-            new = not path.exists()
-            with open(path, "a", newline="") as handle:
-                writer = csv.DictWriter(handle, fieldnames=list(row))
-                if new:
-                    writer.writeheader()
-                writer.writerow(row)
+            ckpt.append_progress_row(self.run_dir / "progress.csv", row)
             self.save()
         return rows
 
@@ -409,15 +402,6 @@ class DaggerTrainer:
         ckpt.mark_latest(self.run_dir, directory)
         return directory
 
-    def _log(self, rows: list[dict]) -> None:
-        path = self.run_dir / "progress.csv"
-        new = not path.exists()
-        with open(path, "a", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-            if new:
-                writer.writeheader()
-            writer.writerows(rows)
-
     def train(self, progress: bool = True, max_seconds: float | None = None) -> list[dict]:
         """Run until ``config.total_steps`` env steps (counting those before a resume) or
         ``max_seconds`` of wall time; returns one row per optimizer update made now (env steps,
@@ -427,7 +411,7 @@ class DaggerTrainer:
         config = self.config
         self.run_dir.mkdir(parents=True, exist_ok=True)
         ckpt.write_json_atomic(self.run_dir / "config.json", to_dict(config))
-        rows, pending = [], []
+        rows = []
         start, wall_at_start = time.perf_counter(), self.wall_s
         chunk_steps = config.tbptt_steps * config.num_envs
         next_checkpoint = (self.env_steps // config.checkpoint_every_steps + 1) * config.checkpoint_every_steps
@@ -458,21 +442,15 @@ class DaggerTrainer:
             bar.update(chunk_steps)
             row = {"env_steps": self.env_steps, "wall_s": round(self.wall_s, 3), **{k: float(v.detach()) for k, v in losses.items()}}
             rows.append(row)
-            pending.append(row)
+            ckpt.append_progress_row(self.run_dir / "progress.csv", row)  # a resume drops rows logged after its checkpoint
             if self.env_steps >= next_checkpoint and self.env_steps < config.total_steps:
-                self._checkpoint(pending)
-                pending = []
+                self.save()
                 next_checkpoint += config.checkpoint_every_steps
                 obs, state = self._start_episodes()
         bar.close()
-        if pending or not ckpt.latest_checkpoint(self.run_dir):
-            self._checkpoint(pending)
+        if rows or not ckpt.latest_checkpoint(self.run_dir):
+            self.save()
         return rows
-
-    def _checkpoint(self, rows: list[dict]) -> None:
-        if rows:
-            self._log(rows)
-        self.save()
 
     def _start_episodes(self) -> tuple[TensorDict, StudentState]:
         # every checkpoint ends all episodes, so a resumed run starts from the same state

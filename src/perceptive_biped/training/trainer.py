@@ -9,7 +9,6 @@ and data-parallel training under ``torchrun`` (gloo on CPU, nccl on GPU).
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import importlib.metadata
 import json
@@ -350,12 +349,7 @@ class Trainer:
         ]
         for key in episode_columns:
             row[key] = float(np.mean(episode_logs[key])) if key in episode_logs else float("nan")
-        new = not self._csv_path.exists()
-        with open(self._csv_path, "a", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(row), extrasaction="ignore")
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
+        ckpt.append_progress_row(self._csv_path, row)
 
     def report_synchronisation(self) -> bool:
         """All-gather a checksum of every process's actor and critic; rank 0 writes distributed.json."""
