@@ -68,12 +68,13 @@ def plot_student_curves(progress_csv: Path, out: Path, title: str | None = None)
         raise ValueError(f"{progress_csv} has no rows yet")
     x_column = "epoch" if "epoch" in rows[0] else "env_steps"
     xs = [int(float(r[x_column])) for r in rows]
+    x_axis, x_label = (xs, "epoch") if x_column == "epoch" else ([x / 1e6 for x in xs], "env steps [M]")
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, term in zip(axes, ("action", "reconstruction")):
         for key, label in ((f"train_{term}", "train"), (f"test_{term}", "test"), (term, "student rollouts")):
             if key in rows[0]:
-                ax.plot(xs, [float(r[key]) for r in rows], label=label)
-        ax.set(title=f"{term} MSE", xlabel=x_column.replace("_", " "), yscale="log")
+                ax.plot(x_axis, [float(r[key]) for r in rows], label=label)
+        ax.set(title=f"{term} MSE", xlabel=x_label, yscale="log")
         ax.legend()
     extent = f"{xs[-1]} epochs" if x_column == "epoch" else f"{xs[-1]:,} env steps"
     fig.suptitle(f"{title or Path(progress_csv).parent.name}: {extent}, {float(rows[-1]['wall_s']) / 3600:.2f} h")
