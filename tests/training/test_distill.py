@@ -173,6 +173,8 @@ def test_dagger_rejects_bad_starts_and_configs(tmp_path, tiny_teacher):
     with pytest.raises(ValueError, match="needs a teacher"):
         DaggerTrainer(tiny_teacher("baseline", "baseline"), tmp_path / "d", config, num_threads=1)
     DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1).train(progress=False)
+    with pytest.raises(FileExistsError, match="pass --resume"):
+        DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1)
     with pytest.raises(ValueError, match="not both"):
         DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1, init_from=teacher, resume=True)
     ckpt.save_checkpoint(tmp_path / "dataset_run" / "checkpoints" / "epoch_0001", {}, {"kind": "student", "epoch": 1}, {"optimizer": {"state": {}, "param_groups": []}})

@@ -328,6 +328,8 @@ class DaggerTrainer:
             raise FileNotFoundError(f"--resume given but {self.run_dir}/checkpoints/latest names no checkpoint")
         if resume_from is not None and init_from is not None:
             raise ValueError("give --init-from (start a run from a student) or --resume (continue this run), not both")
+        if not resume and ckpt.latest_checkpoint(self.run_dir) is not None:
+            raise FileExistsError(f"{self.run_dir} already holds a DAgger run; pass --resume to continue it or choose a new --run-dir")
         saved = ckpt.load_checkpoint(resume_from, training_state=True) if resume_from is not None else None
         if saved is not None:
             if saved["config"].get("kind") != "student" or "dagger_config" not in saved["config"]:
