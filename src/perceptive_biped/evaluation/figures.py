@@ -122,7 +122,7 @@ def _plot_denoise(result: dict, out_dir: Path) -> list[Path]:
         modes = list(data["error_per_mode_m"])
         x = np.arange(len(modes)) + (k - (len(students) - 1) / 2) * width
         axes[1].bar(x, [data["error_per_mode_m"][m] for m in modes], width, color=colours[policy], label=policy)
-        axes[1].set_xticks(np.arange(len(modes)), modes)
+    axes[1].set_xticks(np.arange(len(modes)), modes)
     if len(students) > 1:
         axes[1].legend(fontsize=8)
     axes[0].set(xlabel="time [s]", ylabel="height − pelvis height [m]", title="one left-foot sample during a stair descent (12 cm)")

@@ -203,6 +203,26 @@ def mark_latest(run_dir: Path, checkpoint: Path) -> None:
     os.replace(tmp, pointer)
 
 
+def env_training_state(env) -> tuple[dict[str, torch.Tensor], dict]:
+    """What a training checkpoint keeps of a ``CassieEnv`` and the torch RNG: ``rng_tensors``
+    (torch and height-noise generator states) and JSON fields (numpy RNG, curriculum, divergence count)."""
+    rng_tensors = {"torch": torch.get_rng_state()}
+    if env.height_noise is not None:
+        rng_tensors["noise"] = env.height_noise.generator.get_state()
+    fields = {"curriculum": env.curriculum.state_dict(), "numpy_rng": env.rng.bit_generator.state, "diverged_total": env.diverged_total}
+    return rng_tensors, fields
+
+
+def restore_env_training_state(env, rng_tensors: dict[str, torch.Tensor], fields: dict) -> None:
+    """Inverse of :func:`env_training_state` (``fields`` may hold other keys too)."""
+    env.curriculum.load_state_dict(fields["curriculum"])
+    env.rng.bit_generator.state = fields["numpy_rng"]
+    env.diverged_total = fields["diverged_total"]
+    torch.set_rng_state(rng_tensors["torch"])
+    if env.height_noise is not None and "noise" in rng_tensors:
+        env.height_noise.generator.set_state(rng_tensors["noise"])
+
+
 def append_progress_row(csv_path: Path, row: dict) -> None:
     """Append one row to a progress CSV, writing the header (the row's keys) when the file is new."""
     import csv

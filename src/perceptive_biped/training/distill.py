@@ -323,12 +323,13 @@ class DaggerTrainer:
         from perceptive_biped.training.trainer import load_policy
 
         self.run_dir = Path(run_dir)
-        resume_from = ckpt.latest_checkpoint(self.run_dir) if resume else None
+        existing = ckpt.latest_checkpoint(self.run_dir)
+        resume_from = existing if resume else None
         if resume and resume_from is None:
             raise FileNotFoundError(f"--resume given but {self.run_dir}/checkpoints/latest names no checkpoint")
         if resume_from is not None and init_from is not None:
             raise ValueError("give --init-from (start a run from a student) or --resume (continue this run), not both")
-        if not resume and ckpt.latest_checkpoint(self.run_dir) is not None:
+        if not resume and existing is not None:
             raise FileExistsError(f"{self.run_dir} already holds a DAgger run; pass --resume to continue it or choose a new --run-dir")
         saved = ckpt.load_checkpoint(resume_from, training_state=True) if resume_from is not None else None
         if saved is not None:
@@ -365,20 +366,13 @@ class DaggerTrainer:
         state = data["json"]
         self.env_steps, self.updates, self.wall_s = state["env_steps"], state["updates"], state["wall_s"]
         self.init_from = data["config"].get("init_from")
-        self.env.rng.bit_generator.state = state["numpy_rng"]
-        self.env.curriculum.load_state_dict(state["curriculum"])
-        self.env.diverged_total = state["diverged_total"]
-        torch.set_rng_state(data["rng_tensors"]["torch"])
-        if self.env.height_noise is not None and "noise" in data["rng_tensors"]:
-            self.env.height_noise.generator.set_state(data["rng_tensors"]["noise"])
+        ckpt.restore_env_training_state(self.env, data["rng_tensors"], state)
         ckpt.drop_rows_after(self.run_dir / "progress.csv", "env_steps", self.env_steps)  # rows logged after the checkpoint
 
     def save(self) -> Path:
         """Checkpoint the student, the optimizer and every RNG state as ``steps_<env steps>``."""
         directory = self.run_dir / "checkpoints" / f"steps_{self.env_steps:09d}"
-        rng_tensors = {"torch": torch.get_rng_state()}
-        if self.env.height_noise is not None:
-            rng_tensors["noise"] = self.env.height_noise.generator.get_state()
+        rng_tensors, env_fields = ckpt.env_training_state(self.env)
         config = {
             "kind": "student",
             "epoch": None,
@@ -395,9 +389,7 @@ class DaggerTrainer:
                 "env_steps": self.env_steps,
                 "updates": self.updates,
                 "wall_s": self.wall_s,
-                "numpy_rng": self.env.rng.bit_generator.state,
-                "curriculum": self.env.curriculum.state_dict(),
-                "diverged_total": self.env.diverged_total,
+                **env_fields,
             },
         }
         ckpt.save_checkpoint(directory, self.student.state_dict(), config, training_state)

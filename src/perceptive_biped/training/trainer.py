@@ -218,10 +218,7 @@ class Trainer:
         directory = self.run_dir / "checkpoints" / (name or f"iter_{self.iteration:06d}")
         if self.rank != 0:
             return directory
-        env = self.env.env
-        rng_tensors = {"torch": torch.get_rng_state()}
-        if env.height_noise is not None:
-            rng_tensors["noise"] = env.height_noise.generator.get_state()
+        rng_tensors, env_fields = ckpt.env_training_state(self.env.env)
         training_state = {
             "critic": self.alg.critic.state_dict(),
             "optimizer": self.alg.optimizer.state_dict(),
@@ -231,9 +228,7 @@ class Trainer:
                 "env_steps": self.env_steps,
                 "wall_s": self.wall_s,
                 "learning_rate": self.alg.learning_rate,
-                "curriculum": env.curriculum.state_dict(),
-                "numpy_rng": env.rng.bit_generator.state,
-                "diverged_total": env.diverged_total,
+                **env_fields,
                 "best_score": self.best_score,
             },
         }
@@ -310,15 +305,10 @@ class Trainer:
         for group in self.alg.optimizer.param_groups:
             group["lr"] = self.alg.learning_rate
         env = self.env.env
-        env.curriculum.load_state_dict(state["curriculum"])
-        env.rng.bit_generator.state = state["numpy_rng"]
-        env.diverged_total = state["diverged_total"]
+        ckpt.restore_env_training_state(env, data["rng_tensors"], state)
         self.best_score = state.get("best_score", -1.0)
         if self.rank == 0:  # a killed run may have logged iterations after this checkpoint
             ckpt.drop_rows_after(self.run_dir / "progress.csv", "iteration", self.iteration)
-        torch.set_rng_state(data["rng_tensors"]["torch"])
-        if env.height_noise is not None and "noise" in data["rng_tensors"]:
-            env.height_noise.generator.set_state(data["rng_tensors"]["noise"])
         # episodes restart from fresh resets with the restored curriculum and schedules
         self.apply_schedules()
         env.reset()
