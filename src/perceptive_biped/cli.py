@@ -224,6 +224,9 @@ class TrainCommand:
     """Continue the run in --run-dir from its latest checkpoint (its saved config wins)."""
     init_from: Path | None = None
     """Start a new run from this checkpoint's actor (and matching critic) weights, e.g. a flat-ground teacher."""
+    fork_from: Path | None = None
+    """Continue this checkpoint's whole training state (weights, optimizer, counters, curriculum) in a new
+    --run-dir. Its saved config is the default that --config.* options change, e.g. to A/B PPO settings."""
     max_minutes: float | None = None
     """Stop (with a checkpoint) after this much wall time."""
     threads: int | None = None
@@ -317,6 +320,25 @@ def pop_preset(argv: list[str], allowed: tuple[str, ...], default: str = "defaul
     return name, rest
 
 
+def fork_source_config(argv: list[str]) -> dict | None:
+    """The saved train config of the checkpoint after ``--fork-from`` in ``argv`` (None without one)."""
+    from perceptive_biped.training.checkpoint import CONFIG_FILE, CheckpointError
+
+    values = [arg.split("=", 1)[1] for arg in argv if arg.startswith("--fork-from=")]
+    if "--fork-from" in argv:
+        index = argv.index("--fork-from")
+        values.append(argv[index + 1] if index + 1 < len(argv) else "")
+    if not values:
+        return None
+    config_path = Path(values[-1]) / CONFIG_FILE
+    if not config_path.is_file():
+        raise SystemExit(f"--fork-from {values[-1]!r}: not a checkpoint directory (no {CONFIG_FILE})")
+    try:
+        return json.loads(config_path.read_text())["train_config"]
+    except (json.JSONDecodeError, KeyError) as err:
+        raise CheckpointError(f"{config_path}: not a training checkpoint's config ({err})") from err
+
+
 def check_run_limits(max_minutes: float | None, threads: int | None) -> None:
     """Exit with a clear message for a non-positive ``--max-minutes`` or a negative ``--threads``."""
     if max_minutes is not None and not max_minutes > 0:
@@ -371,7 +393,7 @@ def run_train_student(argv: list[str]):
 
 def run_train(argv: list[str]) -> Path | None:
     """``perceptive-biped train teacher|baseline --run-dir DIR [--preset P] [...overrides]``."""
-    from perceptive_biped.training.config import PRESETS, TrainConfig, preset
+    from perceptive_biped.training.config import PRESETS, TrainConfig, from_dict, preset
     from perceptive_biped.training.trainer import Trainer
 
     if argv and argv[0] == "student":
@@ -386,6 +408,11 @@ def run_train(argv: list[str]) -> Path | None:
     preset_name, rest = pop_preset(argv[1:], PRESETS)
     globals()["TrainConfig"] = TrainConfig  # resolves the forward reference for tyro
     defaults = preset(preset_name, policy)
+    fork_source = fork_source_config(rest)
+    if fork_source is not None:
+        if "--preset" in argv:
+            raise SystemExit("--fork-from takes its defaults from the checkpoint's saved config; drop --preset")
+        defaults = from_dict(TrainConfig, fork_source)
     command = tyro.cli(
         TrainCommand,
         args=rest,
@@ -400,6 +427,7 @@ def run_train(argv: list[str]) -> Path | None:
         progress=not command.no_progress,
         init_from=command.init_from,
         threads=command.threads,
+        fork_from=command.fork_from,
     )
     final = trainer.train(command.total_steps, max_seconds=None if command.max_minutes is None else 60 * command.max_minutes)
     if trainer.rank == 0:

@@ -173,3 +173,21 @@ def test_ppo_update_kl_benchmark_sees_no_kl_before_the_first_gradient_step(tmp_p
     assert report["minibatches_per_update"] == 4 and all(len(update) == 4 for update in report["updates"])
     assert report["median_minibatch_kl_after_first"] > 0
     assert sorted(p.name for p in (tmp_path / "run").rglob("*")) == before  # the run itself is untouched
+
+
+def test_train_fork_takes_its_defaults_from_the_checkpoint(tmp_path, tiny_teacher):
+    from perceptive_biped.cli import run_train
+    from perceptive_biped.training.checkpoint import CONFIG_FILE
+
+    source = tiny_teacher()
+    fork = ["teacher", "--run-dir", str(tmp_path / "fork"), "--fork-from", str(source), "--no-progress"]
+    final = run_train([*fork, "--config.ppo.desired-kl", "0.03", "--total-steps", "32"])
+    saved = json.loads((final / CONFIG_FILE).read_text())
+    # num_envs 2 and 8 steps per env come from the source, not from the default preset
+    assert saved["train_config"]["env"]["num_envs"] == 2 and saved["train_config"]["ppo"]["num_steps_per_env"] == 8
+    assert saved["train_config"]["ppo"]["desired_kl"] == 0.03 and saved["iteration"] == 2 and saved["init_from"]["iteration"] == 1
+    with pytest.raises(SystemExit, match="drop --preset"):
+        run_train(["teacher", "--preset", "flat", "--run-dir", str(tmp_path / "f2"), "--fork-from", str(source)])
+    with pytest.raises(SystemExit, match="not a checkpoint directory"):
+        run_train(["teacher", "--run-dir", str(tmp_path / "f3"), f"--fork-from={tmp_path / 'missing'}"])
+    assert not (tmp_path / "f2").exists() and not (tmp_path / "f3").exists()

@@ -82,7 +82,7 @@ def test_init_from_warm_starts_weights_but_not_counters(tmp_path):
     blind_ckpt = blind.train(total_steps=blind.steps_per_iteration)
     with pytest.raises(ckpt.CheckpointError, match="needs a teacher checkpoint"):
         Trainer(tiny(), tmp_path / "t", progress=False, init_from=blind_ckpt)
-    with pytest.raises(ValueError, match="either resume or init_from"):
+    with pytest.raises(ValueError, match="one of resume, init_from and fork_from"):
         Trainer(tiny(), tmp_path / "warm", progress=False, resume=True, init_from=source_ckpt)
 
 
@@ -278,3 +278,45 @@ def test_threads_override_applies_on_resume_and_leaves_results_unchanged(tmp_pat
             torch.testing.assert_close(resumed["two"][key], value, rtol=1e-4, atol=1e-5)
     finally:
         torch.set_num_threads(saved_threads)
+
+
+def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
+    source = Trainer(tiny(), tmp_path / "source", progress=False)
+    source_ckpt = source.train(total_steps=2 * source.steps_per_iteration)
+    source_rows = (tmp_path / "source" / "progress.csv").read_text()
+
+    # with the same config a fork is the resumed run, weight for weight
+    import shutil
+
+    shutil.copytree(tmp_path / "source", tmp_path / "resumed")
+    resumed = Trainer(tiny(), tmp_path / "resumed", resume=True, progress=False)
+    resumed.train(total_steps=3 * source.steps_per_iteration)
+    same = Trainer(tiny(), tmp_path / "same", fork_from=source_ckpt, progress=False)
+    assert (same.iteration, same.env_steps) == (2, 2 * source.steps_per_iteration)
+    assert same.init_from == {"path": str(source_ckpt), "env_steps": same.env_steps, "iteration": 2, "forked": True}
+    same.train(total_steps=3 * source.steps_per_iteration)
+    for name, value in resumed.alg.actor.state_dict().items():
+        torch.testing.assert_close(same.alg.actor.state_dict()[name], value)
+    assert [line.split(",")[0] for line in (tmp_path / "same" / "progress.csv").read_text().splitlines()[1:]] == ["1", "2", "3"]
+
+    # another PPO setting and a fixed learning rate: the new config is used and saved, the source is untouched
+    changed = tiny()
+    changed = dataclasses.replace(changed, ppo=dataclasses.replace(changed.ppo, schedule="fixed", learning_rate=7e-5, desired_kl=0.02))
+    fork = Trainer(changed, tmp_path / "fork", fork_from=source_ckpt, progress=False)
+    assert fork.alg.learning_rate == 7e-5 and fork.alg.desired_kl == 0.02
+    torch.testing.assert_close(fork.env.env.curriculum.difficulty, source.env.env.curriculum.difficulty)
+    fork_ckpt = fork.train(total_steps=3 * source.steps_per_iteration)
+    saved = json.loads((fork_ckpt / ckpt.CONFIG_FILE).read_text())
+    assert saved["train_config"]["ppo"]["desired_kl"] == 0.02 and saved["init_from"]["forked"] is True
+    assert (tmp_path / "source" / "progress.csv").read_text() == source_rows
+    assert ckpt.latest_checkpoint(tmp_path / "source") == source_ckpt
+
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        Trainer(tiny(), tmp_path / "fork", fork_from=source_ckpt, progress=False)
+    wider = dataclasses.replace(tiny(), env=dataclasses.replace(tiny().env, num_envs=6))
+    with pytest.raises(ckpt.CheckpointError, match="num_envs must stay 4, got 6"):
+        Trainer(wider, tmp_path / "wider", fork_from=source_ckpt, progress=False)
+    with pytest.raises(ckpt.CheckpointError, match="needs a baseline checkpoint"):
+        Trainer(tiny("baseline"), tmp_path / "blind", fork_from=source_ckpt, progress=False)
+    with pytest.raises(ValueError, match="not resume and fork_from"):
+        Trainer(tiny(), tmp_path / "source", resume=True, fork_from=source_ckpt, progress=False)

@@ -14,6 +14,7 @@ import importlib.metadata
 import json
 import os
 import platform
+import shutil
 import signal
 import threading
 import time
@@ -106,14 +107,20 @@ class Trainer:
         progress: bool = True,
         init_from: Path | None = None,
         threads: int | None = None,
+        fork_from: Path | None = None,
     ):
         """Build env, models and PPO; ``resume`` continues ``run_dir``'s latest checkpoint (its saved
         config wins), ``init_from`` warm-starts a new run from another checkpoint's weights.
-        ``threads`` (0 = all cores) overrides the MuJoCo and torch thread counts of either config,
-        the saved one included: they change speed, not results."""
+        ``fork_from`` continues another run's checkpoint (weights, optimizer, counters, curriculum,
+        RNG) in a new ``run_dir`` under *this* ``config``, e.g. to try other PPO hyperparameters
+        from the same point. ``threads`` (0 = all cores) overrides the MuJoCo and torch thread
+        counts of either config, the saved one included: they change speed, not results."""
         self.rank, self.local_rank, self.world = distributed_context()
-        if resume and init_from is not None:
-            raise ValueError("give either resume or init_from, not both: a resumed run keeps its own weights")
+        given = [name for name, value in (("resume", resume), ("init_from", init_from is not None), ("fork_from", fork_from is not None)) if value]
+        if len(given) > 1:
+            raise ValueError(f"give one of resume, init_from and fork_from, not {' and '.join(given)}: each decides where the weights come from")
+        if fork_from is not None and ckpt.latest_checkpoint(Path(run_dir)) is not None:
+            raise FileExistsError(f"{run_dir} already holds a run; a fork starts a new run directory (or use --resume there)")
         self.run_dir = Path(run_dir)
         self.progress = progress and self.rank == 0
         resume_from = ckpt.latest_checkpoint(self.run_dir) if resume else None
@@ -182,15 +189,17 @@ class Trainer:
         self.best_score = -1.0
         self.steps_per_iteration = ppo.num_steps_per_env * self.env.num_envs * self.world
         self.init_from: dict | None = None
+        self._csv_path = self.run_dir / "progress.csv"
         if resume_from is not None:
             self._restore(resume_from)
             self.init_from = json.loads((resume_from / ckpt.CONFIG_FILE).read_text()).get("init_from")
         elif init_from is not None:
             self.init_from = self._warm_start(Path(init_from))
+        elif fork_from is not None:
+            self.init_from = self._fork(Path(fork_from))
         if self.world > 1 and resume_from is None:
             self.alg.broadcast_parameters()
         self._writer = None
-        self._csv_path = self.run_dir / "progress.csv"
 
     # -- schedules ----------------------------------------------------------------------------
     def apply_schedules(self) -> None:
@@ -291,7 +300,30 @@ class Trainer:
             "critic_loaded": critic_loaded,
         }
 
-    def _restore(self, directory: Path) -> None:
+    def _fork(self, directory: Path) -> dict:
+        """Restore ``directory``'s whole training state under this run's config; the source run's
+        progress rows up to the fork are copied so the new run's curves start where it began."""
+        source = json.loads((directory / ckpt.CONFIG_FILE).read_text())
+        if source.get("kind") != self.config.policy:
+            raise ckpt.CheckpointError(f"{directory}: --fork-from needs a {self.config.policy} checkpoint, got a {source.get('kind')!r} one")
+        saved_envs = source["train_config"]["env"]["num_envs"]
+        if saved_envs != self.config.env.num_envs:
+            raise ckpt.CheckpointError(
+                f"{directory}: a fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
+            )
+        self._restore(directory, keep_run_dir_rows=True)
+        if self.config.ppo.schedule != "adaptive":  # a fixed schedule runs at its own rate
+            self.alg.learning_rate = self.config.ppo.learning_rate
+            for group in self.alg.optimizer.param_groups:
+                group["lr"] = self.alg.learning_rate
+        source_csv = directory.parent.parent / "progress.csv"
+        if self.rank == 0 and source_csv.exists():
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(source_csv, self._csv_path)
+            ckpt.drop_rows_after(self._csv_path, "iteration", self.iteration)
+        return {"path": str(directory), "env_steps": self.env_steps, "iteration": self.iteration, "forked": True}
+
+    def _restore(self, directory: Path, keep_run_dir_rows: bool = False) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
         ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
         ckpt.load_module_state(self.alg.critic, data["critic"], f"{directory}/{ckpt.STATE_DIR}/critic.safetensors")
@@ -307,7 +339,7 @@ class Trainer:
         env = self.env.env
         ckpt.restore_env_training_state(env, data["rng_tensors"], state)
         self.best_score = state.get("best_score", -1.0)
-        if self.rank == 0:  # a killed run may have logged iterations after this checkpoint
+        if self.rank == 0 and not keep_run_dir_rows:  # a killed run may have logged iterations after this checkpoint
             ckpt.drop_rows_after(self.run_dir / "progress.csv", "iteration", self.iteration)
         # episodes restart from fresh resets with the restored curriculum and schedules
         self.apply_schedules()
