@@ -191,6 +191,11 @@ def test_periodic_evaluation_keeps_the_best_checkpoint(tmp_path):
     assert set(report) >= {"flat", "step_0.20", "stair_descent_0.12", "score", "best_score"}
     assert (tmp_path / "checkpoints" / "best" / "policy.safetensors").is_file()
     assert ckpt.latest_checkpoint(tmp_path).name == "iter_000002"  # best does not move latest
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "evaluations.csv")))
+    assert [(row["iteration"], row["env_steps"]) for row in rows] == [("1", "32"), ("2", "64")]
+    assert float(rows[-1]["score"]) == report["score"]
 
 
 def test_a_failing_evaluation_does_not_stop_training(tmp_path, monkeypatch):

@@ -31,6 +31,8 @@ from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_fro
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
 
+EVALUATIONS_FILE = "evaluations.csv"
+"""Run-directory CSV with one row per periodic evaluation (:meth:`Trainer.evaluate_now`)."""
 ACTOR_CLASS = "perceptive_biped.policies.models:LocomotionRNNModel"
 
 
@@ -340,7 +342,8 @@ class Trainer:
         ckpt.restore_env_training_state(env, data["rng_tensors"], state)
         self.best_score = state.get("best_score", -1.0)
         if self.rank == 0 and not keep_run_dir_rows:  # a killed run may have logged iterations after this checkpoint
-            ckpt.drop_rows_after(self.run_dir / "progress.csv", "iteration", self.iteration)
+            for name in ("progress.csv", EVALUATIONS_FILE):
+                ckpt.drop_rows_after(self.run_dir / name, "iteration", self.iteration)
         # episodes restart from fresh resets with the restored curriculum and schedules
         self.apply_schedules()
         env.reset()
@@ -485,6 +488,7 @@ class Trainer:
                         self.best_score = scores["score"]
                         self.save("best", mark_latest=False)
                     ckpt.write_json_atomic(self.run_dir / "eval_latest.json", {"env_steps": self.env_steps, **scores, "best_score": self.best_score})
+                    ckpt.append_progress_row(self.run_dir / EVALUATIONS_FILE, {"iteration": self.iteration, "env_steps": self.env_steps, **scores})
                 bar.update(min(self.steps_per_iteration, total - bar.n))
                 if time.monotonic() - last_save >= 60 * self.config.checkpoint_minutes:
                     last_checkpoint = self.save()
