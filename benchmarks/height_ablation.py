@@ -1,0 +1,53 @@
+"""Does a perceptive policy use its heights? Pass rates with real, median-flattened and flat heights.
+
+    python benchmarks/height_ablation.py --policy checkpoints/teacher --episodes 50 --threads 1
+
+Runs each obstacle condition (default: 15 and 20 cm steps, a 12 cm stair descent, a 30 cm
+trench) with the policy's own heights, with each foot's samples replaced by their median (terrain
+shape removed, ground height kept) and with flat-ground samples
+(:mod:`perceptive_biped.evaluation.ablation`). Prints a table on stderr and one JSON object on
+stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import torch
+
+from perceptive_biped.evaluation.ablation import ABLATIONS, DEFAULT_CONDITIONS, as_table, height_ablation
+from perceptive_biped.evaluation.policies import load_eval_policy
+
+
+def parse_condition(text: str) -> tuple[str, float]:
+    """``step:0.2`` → ("step", 0.2)."""
+    name, _, size = text.partition(":")
+    try:
+        return name, float(size)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"condition {text!r} must be OBSTACLE:SIZE_M, e.g. step:0.2") from None
+
+
+def main() -> None:
+    """Parse options, run the ablation, print the table and JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", required=True, help="teacher or student checkpoint directory")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="MuJoCo C threads and torch threads")
+    parser.add_argument("--condition", type=parse_condition, action="append", help="OBSTACLE:SIZE_M, repeatable")
+    parser.add_argument("--mode", choices=ABLATIONS, action="append", help="ablation modes (default: all)")
+    args = parser.parse_args()
+    torch.set_num_threads(max(args.threads, 1))
+    policy = load_eval_policy(args.policy, seed=args.seed)
+    result = height_ablation(
+        policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads
+    )
+    print(as_table(result), file=sys.stderr)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

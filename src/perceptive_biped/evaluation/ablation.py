@@ -1,0 +1,98 @@
+"""Does a perceptive policy use its heights? The same episodes with the height samples ablated.
+
+* ``real``: the policy's own observations.
+* ``median``: each foot's 318 samples replaced by their median: the height of the ground under
+  the foot relative to the pelvis stays, the shape of the terrain around it goes.
+* ``flat``: every sample set to ``FLAT_HEIGHT_M`` (flat ground under a pelvis at standing height).
+
+A policy that ignores its heights scores the same in all three; the gap between ``real`` and
+``median`` is what the terrain shape is worth to it. A student is ablated on its noisy heights.
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+from tensordict import TensorDict
+
+from perceptive_biped.evaluation import experiments
+from perceptive_biped.evaluation.episodes import run_episodes
+from perceptive_biped.evaluation.policies import EvalPolicy
+from perceptive_biped.policies.models import HEIGHT_GROUPS, HEIGHT_OFFSET_M
+from perceptive_biped.terrain.benchmark import stair_descent_terrain, step_terrain, trench_terrain
+
+ABLATIONS = ("real", "median", "flat")
+FLAT_HEIGHT_M = -HEIGHT_OFFSET_M
+"""Height sample on flat ground below a pelvis at its standing height [m]."""
+OBSTACLES = {"step": step_terrain, "stair_descent": stair_descent_terrain, "trench": trench_terrain}
+DEFAULT_CONDITIONS = (("step", 0.15), ("step", 0.20), ("stair_descent", 0.12), ("trench", 0.30))
+
+
+def ablate_heights(heights: torch.Tensor, mode: str) -> torch.Tensor:
+    """Heights (N, 2·points) [m] with the ablation ``mode`` applied (module docstring)."""
+    if mode == "real":
+        return heights
+    if mode == "flat":
+        return torch.full_like(heights, FLAT_HEIGHT_M)
+    if mode == "median":
+        feet = heights.reshape(heights.shape[0], 2, -1)
+        return feet.median(-1, keepdim=True).values.expand_as(feet).reshape(heights.shape)
+    raise ValueError(f"unknown height ablation {mode!r}; allowed: {ABLATIONS}")
+
+
+class HeightAblatedPolicy(EvalPolicy):
+    """An :class:`EvalPolicy` whose height group is ablated before it acts."""
+
+    def __init__(self, policy: EvalPolicy, mode: str):
+        groups = [g for g in policy.groups if g in HEIGHT_GROUPS]
+        if not groups:
+            raise ValueError(f"policy {policy.name!r} ({policy.kind}) sees no heights; nothing to ablate")
+        ablate_heights(torch.zeros(1, 2), mode)  # reject an unknown mode before any episode runs
+        super().__init__(f"{policy.name}:{mode}", policy.kind, policy.groups, policy.model)
+        self.mode, self.height_group = mode, groups[0]
+
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        """Actions (N, 10) for the observations with ablated heights."""
+        ablated = {key: obs[key] for key in obs.keys()}
+        ablated[self.height_group] = ablate_heights(obs[self.height_group], self.mode)
+        return super().act(TensorDict(ablated, batch_size=obs.batch_size))
+
+
+def height_ablation(
+    policy: EvalPolicy,
+    conditions: tuple[tuple[str, float], ...] = DEFAULT_CONDITIONS,
+    modes: tuple[str, ...] = ABLATIONS,
+    episodes: int = 50,
+    seed: int = 0,
+    threads: int = 1,
+) -> dict:
+    """Pass and success rates per (obstacle, size [m]) and ablation mode, as the paper's benchmarks
+    run them (randomised episodes, 2 kHz physics); returns a JSON-able dict."""
+    for name, _ in conditions:
+        if name not in OBSTACLES:
+            raise ValueError(f"unknown obstacle {name!r}; allowed: {tuple(OBSTACLES)}")
+    if episodes < 2:
+        raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
+    ablated = [HeightAblatedPolicy(policy, mode) for mode in modes]
+    start = time.perf_counter()
+    env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice("mujoco", "cpu", threads))
+    field = env.config.model.height_field
+    rows = []
+    for variant in ablated:
+        for name, size in conditions:
+            obstacle = OBSTACLES[name](size, field)
+            summary = run_episodes(variant, env, obstacle.heights, obstacle.far_edge_x_m).summary()
+            rows.append({"ablation": variant.mode, "obstacle": name, "size_m": size, **summary})
+    return {"policy": policy.name, "kind": policy.kind, "episodes": episodes, "seed": seed, "wall_s": round(time.perf_counter() - start, 1), "results": rows}
+
+
+def as_table(result: dict) -> str:
+    """Pass rates [%] as a text table: one row per condition, one column per ablation."""
+    modes = list(dict.fromkeys(row["ablation"] for row in result["results"]))
+    conditions = list(dict.fromkeys((row["obstacle"], row["size_m"]) for row in result["results"]))
+    rate = {(row["ablation"], row["obstacle"], row["size_m"]): row["pass_rate"] for row in result["results"]}
+    lines = [" | ".join(["condition".ljust(20), *[m.rjust(7) for m in modes]])]
+    for name, size in conditions:
+        lines.append(" | ".join([f"{name} {size:.2f} m".ljust(20), *[f"{100 * rate[(m, name, size)]:6.1f}%" for m in modes]]))
+    return "\n".join(lines)

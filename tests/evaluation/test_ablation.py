@@ -1,0 +1,78 @@
+"""Height ablation: the ablated samples, the wrapper that feeds them, and the benchmark script."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from perceptive_biped.evaluation.ablation import FLAT_HEIGHT_M, HeightAblatedPolicy, ablate_heights, as_table, height_ablation
+from perceptive_biped.evaluation.policies import EvalPolicy, load_eval_policy
+from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_median_keeps_each_feet_ground_height_and_flat_is_standing_height():
+    left = torch.linspace(-1.2, -0.8, HEIGHT_POINTS_PER_FOOT)
+    right = torch.full((HEIGHT_POINTS_PER_FOOT,), -0.9)
+    right[:10] = 0.5  # an edge under a few samples does not move the median
+    heights = torch.cat([left, right])[None]
+    median = ablate_heights(heights, "median").reshape(2, -1)
+    torch.testing.assert_close(median[0], torch.full_like(left, float(left.median())))
+    torch.testing.assert_close(median[1], torch.full_like(right, -0.9))
+    assert torch.all(ablate_heights(heights, "flat") == FLAT_HEIGHT_M) and FLAT_HEIGHT_M == -1.0
+    assert ablate_heights(heights, "real") is heights
+    with pytest.raises(ValueError, match="unknown height ablation 'mean'"):
+        ablate_heights(heights, "mean")
+
+
+class Recorder(torch.nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.seen = []
+
+    def forward(self, obs):
+        self.seen.append(obs["heights"].clone())
+        return torch.zeros(obs.batch_size[0], 10)
+
+    def reset(self, dones=None):
+        pass
+
+
+def test_the_wrapped_policy_sees_ablated_heights_and_the_env_observation_is_untouched():
+    recorder = Recorder()
+    policy = HeightAblatedPolicy(EvalPolicy("t", "teacher", ("proprioception", "heights"), recorder), "flat")
+    heights = torch.randn(3, 2 * HEIGHT_POINTS_PER_FOOT)
+    obs = TensorDict({"proprioception": torch.zeros(3, 44), "heights": heights.clone()}, batch_size=[3])
+    assert policy.act(obs).shape == (3, 10) and policy.name == "t:flat"
+    assert torch.all(recorder.seen[0] == FLAT_HEIGHT_M)
+    torch.testing.assert_close(obs["heights"], heights)
+    with pytest.raises(ValueError, match="sees no heights"):
+        HeightAblatedPolicy(EvalPolicy("b", "baseline", ("proprioception",), recorder), "flat")
+    with pytest.raises(ValueError, match="unknown height ablation"):
+        HeightAblatedPolicy(policy, "zero")
+
+
+def test_ablation_runs_every_mode_on_every_condition(tiny_teacher):
+    policy = load_eval_policy(tiny_teacher())
+    result = height_ablation(policy, (("step", 0.1),), ("real", "median"), episodes=2)
+    assert [(r["ablation"], r["obstacle"], r["size_m"]) for r in result["results"]] == [("real", "step", 0.1), ("median", "step", 0.1)]
+    assert all(0.0 <= r["pass_rate"] <= 1.0 and r["episodes"] == 2 for r in result["results"])
+    assert "step 0.10 m" in as_table(result)
+    with pytest.raises(ValueError, match="unknown obstacle 'gap'"):
+        height_ablation(policy, (("gap", 0.3),), episodes=2)
+
+
+def test_height_ablation_benchmark_prints_json(tiny_teacher):
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "height_ablation.py"), "--policy", str(tiny_teacher()), "--episodes", "2",
+         "--condition", "trench:0.1", "--mode", "flat"],
+        capture_output=True, text=True, check=True,
+    )
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    assert report["episodes"] == 2 and [r["ablation"] for r in report["results"]] == ["flat"]
+    assert "trench 0.10 m" in result.stderr
