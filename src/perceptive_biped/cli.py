@@ -225,8 +225,9 @@ class TrainCommand:
     init_from: Path | None = None
     """Start a new run from this checkpoint's actor (and matching critic) weights, e.g. a flat-ground teacher."""
     fork_from: Path | None = None
-    """Continue this checkpoint's whole training state (weights, optimizer, counters, curriculum) in a new
-    --run-dir. Its saved config is the default that --config.* options change, e.g. to A/B PPO settings."""
+    """Continue this checkpoint's (or run directory's latest checkpoint's) whole training state (weights,
+    optimizer, counters, curriculum) in a new --run-dir. Its saved config is the default that --config.*
+    options change, e.g. to A/B PPO settings."""
     max_minutes: float | None = None
     """Stop (with a checkpoint) after this much wall time."""
     threads: int | None = None
@@ -320,9 +321,10 @@ def pop_preset(argv: list[str], allowed: tuple[str, ...], default: str = "defaul
     return name, rest
 
 
-def fork_source_config(argv: list[str]) -> dict | None:
-    """The saved train config of the checkpoint after ``--fork-from`` in ``argv`` (None without one)."""
-    from perceptive_biped.training.checkpoint import CONFIG_FILE, CheckpointError
+def fork_source_config(argv: list[str]) -> tuple[Path, dict] | None:
+    """The checkpoint after ``--fork-from`` in ``argv`` (a checkpoint or run directory) and its
+    saved train config; None without the option."""
+    from perceptive_biped.training.checkpoint import CONFIG_FILE, CheckpointError, resolve_checkpoint
 
     values = [arg.split("=", 1)[1] for arg in argv if arg.startswith("--fork-from=")]
     if "--fork-from" in argv:
@@ -330,13 +332,14 @@ def fork_source_config(argv: list[str]) -> dict | None:
         values.append(argv[index + 1] if index + 1 < len(argv) else "")
     if not values:
         return None
-    config_path = Path(values[-1]) / CONFIG_FILE
-    if not config_path.is_file():
-        raise SystemExit(f"--fork-from {values[-1]!r}: not a checkpoint directory (no {CONFIG_FILE})")
     try:
-        return json.loads(config_path.read_text())["train_config"]
+        checkpoint = resolve_checkpoint(Path(values[-1]))
+    except CheckpointError as err:
+        raise SystemExit(f"--fork-from: {err}") from None
+    try:
+        return checkpoint, json.loads((checkpoint / CONFIG_FILE).read_text())["train_config"]
     except (json.JSONDecodeError, KeyError) as err:
-        raise CheckpointError(f"{config_path}: not a training checkpoint's config ({err})") from err
+        raise CheckpointError(f"{checkpoint / CONFIG_FILE}: not a training checkpoint's config ({err})") from err
 
 
 def check_run_limits(max_minutes: float | None, threads: int | None) -> None:
@@ -408,11 +411,11 @@ def run_train(argv: list[str]) -> Path | None:
     preset_name, rest = pop_preset(argv[1:], PRESETS)
     globals()["TrainConfig"] = TrainConfig  # resolves the forward reference for tyro
     defaults = preset(preset_name, policy)
-    fork_source = fork_source_config(rest)
-    if fork_source is not None:
+    fork = fork_source_config(rest)
+    if fork is not None:
         if "--preset" in argv:
             raise SystemExit("--fork-from takes its defaults from the checkpoint's saved config; drop --preset")
-        defaults = from_dict(TrainConfig, fork_source)
+        defaults = from_dict(TrainConfig, fork[1])
     command = tyro.cli(
         TrainCommand,
         args=rest,
@@ -427,7 +430,7 @@ def run_train(argv: list[str]) -> Path | None:
         progress=not command.no_progress,
         init_from=command.init_from,
         threads=command.threads,
-        fork_from=command.fork_from,
+        fork_from=None if fork is None else fork[0],
     )
     final = trainer.train(command.total_steps, max_seconds=None if command.max_minutes is None else 60 * command.max_minutes)
     if trainer.rank == 0:

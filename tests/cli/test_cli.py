@@ -180,7 +180,8 @@ def test_train_fork_takes_its_defaults_from_the_checkpoint(tmp_path, tiny_teache
     from perceptive_biped.training.checkpoint import CONFIG_FILE
 
     source = tiny_teacher()
-    fork = ["teacher", "--run-dir", str(tmp_path / "fork"), "--fork-from", str(source), "--no-progress"]
+    # a run directory forks from its latest checkpoint
+    fork = ["teacher", "--run-dir", str(tmp_path / "fork"), "--fork-from", str(source.parent.parent), "--no-progress"]
     final = run_train([*fork, "--config.ppo.desired-kl", "0.03", "--total-steps", "32"])
     saved = json.loads((final / CONFIG_FILE).read_text())
     # num_envs 2 and 8 steps per env come from the source, not from the default preset
@@ -188,6 +189,6 @@ def test_train_fork_takes_its_defaults_from_the_checkpoint(tmp_path, tiny_teache
     assert saved["train_config"]["ppo"]["desired_kl"] == 0.03 and saved["iteration"] == 2 and saved["init_from"]["iteration"] == 1
     with pytest.raises(SystemExit, match="drop --preset"):
         run_train(["teacher", "--preset", "flat", "--run-dir", str(tmp_path / "f2"), "--fork-from", str(source)])
-    with pytest.raises(SystemExit, match="not a checkpoint directory"):
+    with pytest.raises(SystemExit, match="neither a checkpoint directory"):
         run_train(["teacher", "--run-dir", str(tmp_path / "f3"), f"--fork-from={tmp_path / 'missing'}"])
     assert not (tmp_path / "f2").exists() and not (tmp_path / "f3").exists()

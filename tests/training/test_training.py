@@ -325,3 +325,13 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
         Trainer(tiny("baseline"), tmp_path / "blind", fork_from=source_ckpt, progress=False)
     with pytest.raises(ValueError, match="not resume and fork_from"):
         Trainer(tiny(), tmp_path / "source", resume=True, fork_from=source_ckpt, progress=False)
+
+
+def test_resolve_checkpoint_accepts_a_checkpoint_a_run_directory_or_its_latest_pointer(tmp_path):
+    trainer = Trainer(tiny(), tmp_path / "run", progress=False)
+    final = trainer.train(total_steps=trainer.steps_per_iteration)
+    for given in (final, tmp_path / "run", tmp_path / "run" / "checkpoints" / "latest"):
+        assert ckpt.resolve_checkpoint(given) == final
+    for bad in (tmp_path / "missing", tmp_path, tmp_path / "run" / "progress.csv"):
+        with pytest.raises(ckpt.CheckpointError, match="neither a checkpoint directory"):
+            ckpt.resolve_checkpoint(bad)

@@ -193,6 +193,21 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return target if target.is_dir() else None
 
 
+def resolve_checkpoint(path: Path) -> Path:
+    """A checkpoint directory from ``path``: the directory itself, a run directory (its latest
+    checkpoint) or a run's ``checkpoints/latest`` pointer file; a clear error otherwise."""
+    path = Path(path)
+    if (path / POLICY_FILE).is_file():
+        return path
+    if path.is_file() and path.name == "latest":
+        found = latest_checkpoint(path.parent.parent)
+    else:
+        found = latest_checkpoint(path) if path.is_dir() else None
+    if found is None:
+        raise CheckpointError(f"{path}: neither a checkpoint directory (with {POLICY_FILE}) nor a run directory whose checkpoints/latest names one")
+    return found
+
+
 def mark_latest(run_dir: Path, checkpoint: Path) -> None:
     """Point ``run_dir/checkpoints/latest`` at ``checkpoint`` (atomic)."""
     pointer = Path(run_dir) / "checkpoints" / "latest"

@@ -198,7 +198,7 @@ class Trainer:
         elif init_from is not None:
             self.init_from = self._warm_start(Path(init_from))
         elif fork_from is not None:
-            self.init_from = self._fork(Path(fork_from))
+            self.init_from = self._fork(ckpt.resolve_checkpoint(fork_from))
         if self.world > 1 and resume_from is None:
             self.alg.broadcast_parameters()
         self._writer = None
