@@ -1,14 +1,19 @@
 """Compare training runs by wall-clock time to given returns (e.g. the two critics).
 
-Reads each run's ``progress.csv``, smooths the mean return over 10 iterations and reports when
-each threshold is first reached (wall seconds and env steps), plus per-iteration collect/update
-times; optionally plots return against wall time. Prints one JSON object.
+Reads each run's ``progress.csv``, smooths a column (``--column``, default the mean return) over
+10 iterations and reports when each threshold is first reached (wall seconds and env steps), its
+mean over the last 100 iterations, plus per-iteration collect/update times; optionally plots it
+against wall time or env steps (``--x``). ``--after-iteration N`` keeps only the iterations after
+N, e.g. the arms of runs forked (``--fork-from``) at iteration N. Prints one JSON object.
 
     perceptive-biped train teacher --preset flat --run-dir runs/critic_asymmetric --config.critic asymmetric \\
         --config.env.num-threads 1 --config.torch-threads 1 --max-minutes 25 &
     perceptive-biped train teacher --preset flat --run-dir runs/critic_recurrent --config.critic recurrent \\
         --config.env.num-threads 1 --config.torch-threads 1 --max-minutes 25 &
     wait; python benchmarks/compare_runs.py runs/critic_asymmetric runs/critic_recurrent --plot critic_choice.png
+
+    python benchmarks/compare_runs.py runs/ab_control runs/ab_kl02 --after-iteration 2240 \
+        --column terrain_difficulty --thresholds 0.6 0.65 --x env_steps --plot kl_ab.png
 """
 
 from __future__ import annotations
@@ -21,11 +26,16 @@ from pathlib import Path
 import numpy as np
 
 
-def summarise(run_dir: Path, thresholds: list[float], window: int = 10) -> dict:
-    """Time to each return threshold and the run's totals."""
+def summarise(run_dir: Path, thresholds: list[float], window: int = 10, column: str = "mean_return", after_iteration: int = 0) -> dict:
+    """Time to each threshold of the smoothed ``column`` and the run's totals, over the iterations
+    after ``after_iteration``."""
     with open(Path(run_dir) / "progress.csv", newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    returns = np.nan_to_num(np.array([float(r["mean_return"]) for r in rows]))
+        rows = [r for r in csv.DictReader(handle) if int(r["iteration"]) > after_iteration]
+    if len(rows) < window:
+        raise SystemExit(f"{run_dir}: {len(rows)} iterations after {after_iteration}, need at least {window}")
+    if column not in rows[0]:
+        raise SystemExit(f"{run_dir}: no column {column!r} in progress.csv; columns: {sorted(rows[0])}")
+    returns = np.nan_to_num(np.array([float(r[column]) for r in rows]))
     wall = np.array([float(r["wall_s"]) for r in rows])
     steps = np.array([float(r["env_steps"]) for r in rows])
     smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
@@ -37,11 +47,13 @@ def summarise(run_dir: Path, thresholds: list[float], window: int = 10) -> dict:
         "iterations": len(rows),
         "env_steps": int(steps[-1]),
         "wall_s": round(float(wall[-1]), 1),
-        "final_return_smoothed": round(float(smooth[-1]), 2),
+        "column": column,
+        "final_smoothed": round(float(smooth[-1]), 4),
+        "mean_last_100": round(float(returns[-100:].mean()), 4),
         "collect_s_per_iteration": round(float(np.mean([float(r["collect_s"]) for r in rows])), 2),
         "update_s_per_iteration": round(float(np.mean([float(r["learn_s"]) for r in rows])), 2),
         "first_reached": first,
-        "_curve": (wall[window - 1 :], smooth),
+        "_curve": {"wall_s": wall[window - 1 :], "env_steps": steps[window - 1 :], "smooth": smooth},
     }
 
 
@@ -51,8 +63,11 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--thresholds", type=float, nargs="+", default=[10, 12, 14, 15, 16, 17, 18, 20])
     parser.add_argument("--plot", type=Path, default=None)
+    parser.add_argument("--column", default="mean_return", help="progress.csv column to compare")
+    parser.add_argument("--after-iteration", type=int, default=0, help="ignore iterations up to this one")
+    parser.add_argument("--x", choices=("wall_s", "env_steps"), default="wall_s", help="plot axis")
     args = parser.parse_args()
-    summaries = {str(run): summarise(run, args.thresholds) for run in args.runs}
+    summaries = {str(run): summarise(run, args.thresholds, column=args.column, after_iteration=args.after_iteration) for run in args.runs}
     if args.plot is not None:
         import matplotlib
 
@@ -61,9 +76,11 @@ def main() -> None:
 
         fig, ax = plt.subplots(figsize=(7, 4))
         for name, summary in summaries.items():
-            wall, smooth = summary["_curve"]
-            ax.plot(wall / 60, smooth, label=Path(name).name)
-        ax.set(xlabel="wall time [min]", ylabel="mean return (10-iteration average)")
+            curve = summary["_curve"]
+            x = curve["wall_s"] / 60 if args.x == "wall_s" else curve["env_steps"] / 1e6
+            ax.plot(x, curve["smooth"], label=Path(name).name)
+        xlabel = "wall time [min]" if args.x == "wall_s" else "env steps [M]"
+        ax.set(xlabel=xlabel, ylabel=f"{args.column} (10-iteration average)")
         ax.legend()
         fig.tight_layout()
         fig.savefig(args.plot, dpi=110)

@@ -192,3 +192,30 @@ def test_train_fork_takes_its_defaults_from_the_checkpoint(tmp_path, tiny_teache
     with pytest.raises(SystemExit, match="neither a checkpoint directory"):
         run_train(["teacher", "--run-dir", str(tmp_path / "f3"), f"--fork-from={tmp_path / 'missing'}"])
     assert not (tmp_path / "f2").exists() and not (tmp_path / "f3").exists()
+
+
+def test_compare_runs_benchmark_compares_a_column_after_the_fork(tmp_path):
+    import csv
+
+    for name, slope in (("a", 0.01), ("b", 0.02)):
+        (tmp_path / name).mkdir()
+        with open(tmp_path / name / "progress.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=["iteration", "env_steps", "wall_s", "collect_s", "learn_s", "mean_return", "terrain_difficulty"])
+            writer.writeheader()
+            for i in range(1, 41):  # difficulty 0 up to the fork at iteration 20, then rising by `slope`
+                difficulty = 0.0 if i <= 20 else slope * (i - 20)
+                writer.writerow({"iteration": i, "env_steps": 100 * i, "wall_s": i, "collect_s": 1, "learn_s": 1, "mean_return": i, "terrain_difficulty": difficulty})
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "compare_runs.py"), str(tmp_path / "a"), str(tmp_path / "b"), "--after-iteration", "20",
+         "--column", "terrain_difficulty", "--thresholds", "0.2", "--x", "env_steps", "--plot", str(tmp_path / "ab.png")],
+        capture_output=True, text=True, check=True,
+    )
+    report = json.loads(result.stdout)
+    a, b = report[str(tmp_path / "a")], report[str(tmp_path / "b")]
+    assert a["iterations"] == b["iterations"] == 20
+    assert a["first_reached"]["0.2"] is None  # a peaks at 0.2 only in its last iteration; the 10-average stays below
+    # b's 10-iteration mean ending at iteration k is 0.02 (k - 24.5): 0.19 at 34, 0.21 at 35
+    assert b["first_reached"]["0.2"] == {"wall_s": 35.0, "env_steps": 3500}
+    assert abs(b["mean_last_100"] - 0.02 * 10.5) < 1e-9 and (tmp_path / "ab.png").stat().st_size > 1000
+    bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "compare_runs.py"), str(tmp_path / "a"), "--column", "nope"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "no column 'nope'" in bad.stderr
