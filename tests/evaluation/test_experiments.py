@@ -205,3 +205,11 @@ def test_success_matrix_puts_policies_in_columns_in_percent():
     assert "| step | 15 cm | 56 (50) | 83 (75) |" in lines and "| step | 20 cm | – | 6 (5) |" in lines
     assert not any("v_x" in line for line in lines)
     assert success_matrix({}) == []
+
+
+def test_a_run_directory_loads_its_latest_checkpoint(tiny_teacher):
+    checkpoint = tiny_teacher()
+    policy = load_eval_policy(checkpoint.parent.parent)
+    assert policy.name == checkpoint.name and policy.kind == "teacher"
+    with pytest.raises(CheckpointError):
+        load_eval_policy(checkpoint.parent)  # checkpoints/ itself is neither

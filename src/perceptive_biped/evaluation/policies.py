@@ -80,12 +80,15 @@ class EvalPolicy:
 
 
 def load_eval_policy(spec: str | Path, seed: int = 0) -> EvalPolicy:
-    """``random``, ``zero`` or a checkpoint directory → :class:`EvalPolicy` (clear errors otherwise)."""
+    """``random``, ``zero``, a checkpoint directory or a run directory (its latest checkpoint) →
+    :class:`EvalPolicy` (clear errors otherwise)."""
     if str(spec) in BUILTIN:
         return EvalPolicy(str(spec), str(spec), ("proprioception",), seed=seed)
     path = Path(spec)
     if not path.is_dir():
         raise ckpt.CheckpointError(f"policy {spec!r} is neither {BUILTIN} nor a checkpoint directory")
+    if not (path / ckpt.POLICY_FILE).exists() and ckpt.latest_checkpoint(path) is not None:
+        path = ckpt.latest_checkpoint(path)  # a run directory
     kind = ckpt.load_checkpoint(path)["config"].get("kind")
     if kind == "student":
         from perceptive_biped.training.distill import load_student
