@@ -314,6 +314,7 @@ class Trainer:
                 f"{directory}: a fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
             )
         self._restore(directory, keep_run_dir_rows=True)
+        self.best_score = -1.0  # checkpoints/best is this run's own
         if self.config.ppo.schedule != "adaptive":  # a fixed schedule runs at its own rate
             self.alg.learning_rate = self.config.ppo.learning_rate
             for group in self.alg.optimizer.param_groups:
