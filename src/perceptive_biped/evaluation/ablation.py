@@ -29,16 +29,21 @@ OBSTACLES = {"step": step_terrain, "stair_descent": stair_descent_terrain, "tren
 DEFAULT_CONDITIONS = (("step", 0.15), ("step", 0.20), ("stair_descent", 0.12), ("trench", 0.30))
 
 
+def check_ablation(mode: str) -> None:
+    """Raise a clear ValueError unless ``mode`` is one of ``ABLATIONS``."""
+    if mode not in ABLATIONS:
+        raise ValueError(f"unknown height ablation {mode!r}; allowed: {ABLATIONS}")
+
+
 def ablate_heights(heights: torch.Tensor, mode: str) -> torch.Tensor:
     """Heights (N, 2·points) [m] with the ablation ``mode`` applied (module docstring)."""
+    check_ablation(mode)
     if mode == "real":
         return heights
     if mode == "flat":
         return torch.full_like(heights, FLAT_HEIGHT_M)
-    if mode == "median":
-        feet = heights.reshape(heights.shape[0], 2, -1)
-        return feet.median(-1, keepdim=True).values.expand_as(feet).reshape(heights.shape)
-    raise ValueError(f"unknown height ablation {mode!r}; allowed: {ABLATIONS}")
+    feet = heights.reshape(heights.shape[0], 2, -1)  # median
+    return feet.median(-1, keepdim=True).values.expand_as(feet).reshape(heights.shape)
 
 
 class HeightAblatedPolicy(EvalPolicy):
@@ -48,7 +53,7 @@ class HeightAblatedPolicy(EvalPolicy):
         groups = [g for g in policy.groups if g in HEIGHT_GROUPS]
         if not groups:
             raise ValueError(f"policy {policy.name!r} ({policy.kind}) sees no heights; nothing to ablate")
-        ablate_heights(torch.zeros(1, 2), mode)  # reject an unknown mode before any episode runs
+        check_ablation(mode)
         super().__init__(f"{policy.name}:{mode}", policy.kind, policy.groups, policy.model)
         self.mode, self.height_group = mode, groups[0]
 

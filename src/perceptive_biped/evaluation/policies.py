@@ -87,8 +87,10 @@ def load_eval_policy(spec: str | Path, seed: int = 0) -> EvalPolicy:
     path = Path(spec)
     if not path.is_dir():
         raise ckpt.CheckpointError(f"policy {spec!r} is neither {BUILTIN} nor a checkpoint directory")
-    if not (path / ckpt.POLICY_FILE).exists() and ckpt.latest_checkpoint(path) is not None:
-        path = ckpt.latest_checkpoint(path)  # a run directory
+    try:
+        path = ckpt.resolve_checkpoint(path)  # a run directory → its latest checkpoint
+    except ckpt.CheckpointError:
+        pass  # load_checkpoint below names what is wrong with this directory
     kind = ckpt.load_checkpoint(path)["config"].get("kind")
     if kind == "student":
         from perceptive_biped.training.distill import load_student

@@ -313,20 +313,19 @@ class Trainer:
             raise ckpt.CheckpointError(
                 f"{directory}: a fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
             )
-        self._restore(directory, keep_run_dir_rows=True)
+        source_csv = directory.parent.parent / "progress.csv"
+        if self.rank == 0 and source_csv.exists():  # _restore drops the rows after the checkpoint
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(source_csv, self._csv_path)
+        self._restore(directory)
         self.best_score = -1.0  # checkpoints/best is this run's own
         if self.config.ppo.schedule != "adaptive":  # a fixed schedule runs at its own rate
             self.alg.learning_rate = self.config.ppo.learning_rate
             for group in self.alg.optimizer.param_groups:
                 group["lr"] = self.alg.learning_rate
-        source_csv = directory.parent.parent / "progress.csv"
-        if self.rank == 0 and source_csv.exists():
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(source_csv, self._csv_path)
-            ckpt.drop_rows_after(self._csv_path, "iteration", self.iteration)
         return {"path": str(directory), "env_steps": self.env_steps, "iteration": self.iteration, "forked": True}
 
-    def _restore(self, directory: Path, keep_run_dir_rows: bool = False) -> None:
+    def _restore(self, directory: Path) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
         ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
         ckpt.load_module_state(self.alg.critic, data["critic"], f"{directory}/{ckpt.STATE_DIR}/critic.safetensors")
@@ -342,7 +341,7 @@ class Trainer:
         env = self.env.env
         ckpt.restore_env_training_state(env, data["rng_tensors"], state)
         self.best_score = state.get("best_score", -1.0)
-        if self.rank == 0 and not keep_run_dir_rows:  # a killed run may have logged iterations after this checkpoint
+        if self.rank == 0:  # a killed run may have logged iterations after this checkpoint
             for name in ("progress.csv", EVALUATIONS_FILE):
                 ckpt.drop_rows_after(self.run_dir / name, "iteration", self.iteration)
         # episodes restart from fresh resets with the restored curriculum and schedules
