@@ -6,7 +6,8 @@ Runs each obstacle condition (default: 15 and 20 cm steps, a 12 cm stair descent
 trench) with the policy's own heights, with each foot's samples replaced by their median (terrain
 shape removed, ground height kept) and with flat-ground samples
 (:mod:`perceptive_biped.evaluation.ablation`). Prints a table on stderr and one JSON object on
-stdout.
+stdout. ``--mode real --sim-hz 1000`` against the default 2000 checks how much a policy trained at
+1 kHz loses at the evaluation's 2 kHz physics; a blind policy runs in ``real`` mode only.
 """
 
 from __future__ import annotations
@@ -38,12 +39,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="MuJoCo C threads and torch threads")
     parser.add_argument("--condition", type=parse_condition, action="append", help="OBSTACLE:SIZE_M, repeatable")
-    parser.add_argument("--mode", choices=ABLATIONS, action="append", help="ablation modes (default: all)")
+    parser.add_argument("--mode", choices=ABLATIONS, action="append", help="ablation modes (default: all; a blind policy: real)")
+    parser.add_argument("--sim-hz", type=float, default=2000.0, help="physics rate [Hz]; the evaluation's is 2000")
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
     result = height_ablation(
-        policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads
+        policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads, args.sim_hz
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

@@ -51,10 +51,38 @@ def test_the_wrapped_policy_sees_ablated_heights_and_the_env_observation_is_unto
     assert policy.act(obs).shape == (3, 10) and policy.name == "t:flat"
     assert torch.all(recorder.seen[0] == FLAT_HEIGHT_M)
     torch.testing.assert_close(obs["heights"], heights)
-    with pytest.raises(ValueError, match="sees no heights"):
+    with pytest.raises(ValueError, match="sees no heights; only the 'real' mode"):
         HeightAblatedPolicy(EvalPolicy("b", "baseline", ("proprioception",), recorder), "flat")
     with pytest.raises(ValueError, match="unknown height ablation"):
         HeightAblatedPolicy(policy, "zero")
+
+
+def test_real_mode_passes_the_observation_through_and_applies_to_a_blind_policy():
+    seen = []
+
+    class Blind(torch.nn.Module):
+        def forward(self, obs):
+            seen.append(obs)
+            return torch.ones(obs.batch_size[0], 10)
+
+        def reset(self, dones=None):
+            pass
+
+    policy = HeightAblatedPolicy(EvalPolicy("b", "baseline", ("proprioception",), Blind()), "real")
+    obs = TensorDict({"proprioception": torch.zeros(2, 44)}, batch_size=[2])
+    assert torch.all(policy.act(obs) == 1.0) and seen[0] is obs and policy.height_group is None
+
+
+def test_sim_rate_reaches_the_simulated_timestep(tiny_teacher):
+    from perceptive_biped.evaluation import experiments
+
+    policy = load_eval_policy(tiny_teacher())
+    for sim_hz in (1000.0, 2000.0):
+        env = experiments._env_for(policy, 2, 0, sim=experiments.SimChoice(threads=1, sim_hz=sim_hz))
+        assert env.cassie.model.opt.timestep == pytest.approx(1.0 / sim_hz)
+        assert env.policy_dt_s == pytest.approx(0.025)  # the 40 Hz policy rate does not move with the physics rate
+    result = height_ablation(policy, (("step", 0.1),), ("real",), episodes=2, sim_hz=1000.0)
+    assert result["sim_hz"] == 1000.0 and result["results"][0]["ablation"] == "real"
 
 
 def test_ablation_runs_every_mode_on_every_condition(tiny_teacher):

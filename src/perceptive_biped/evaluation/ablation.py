@@ -51,14 +51,16 @@ class HeightAblatedPolicy(EvalPolicy):
 
     def __init__(self, policy: EvalPolicy, mode: str):
         groups = [g for g in policy.groups if g in HEIGHT_GROUPS]
-        if not groups:
-            raise ValueError(f"policy {policy.name!r} ({policy.kind}) sees no heights; nothing to ablate")
         check_ablation(mode)
+        if not groups and mode != "real":
+            raise ValueError(f"policy {policy.name!r} ({policy.kind}) sees no heights; only the 'real' mode applies to it")
         super().__init__(f"{policy.name}:{mode}", policy.kind, policy.groups, policy.model)
-        self.mode, self.height_group = mode, groups[0]
+        self.mode, self.height_group = mode, (groups[0] if groups else None)
 
     def act(self, obs: TensorDict) -> torch.Tensor:
         """Actions (N, 10) for the observations with ablated heights."""
+        if self.mode == "real":
+            return super().act(obs)
         ablated = {key: obs[key] for key in obs.keys()}
         ablated[self.height_group] = ablate_heights(obs[self.height_group], self.mode)
         return super().act(TensorDict(ablated, batch_size=obs.batch_size))
@@ -71,9 +73,11 @@ def height_ablation(
     episodes: int = 50,
     seed: int = 0,
     threads: int = 1,
+    sim_hz: float = 2000.0,
 ) -> dict:
     """Pass and success rates per (obstacle, size [m]) and ablation mode, as the paper's benchmarks
-    run them (randomised episodes, 2 kHz physics); returns a JSON-able dict."""
+    run them (randomised episodes, at ``sim_hz`` [Hz] physics: the paper's 2 kHz unless a
+    sensitivity check asks otherwise); returns a JSON-able dict."""
     for name, _ in conditions:
         if name not in OBSTACLES:
             raise ValueError(f"unknown obstacle {name!r}; allowed: {tuple(OBSTACLES)}")
@@ -81,7 +85,7 @@ def height_ablation(
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
     ablated = [HeightAblatedPolicy(policy, mode) for mode in modes]
     start = time.perf_counter()
-    env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice("mujoco", "cpu", threads))
+    env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice("mujoco", "cpu", threads, sim_hz))
     field = env.config.model.height_field
     rows = []
     for variant in ablated:
@@ -89,7 +93,7 @@ def height_ablation(
             obstacle = OBSTACLES[name](size, field)
             summary = run_episodes(variant, env, obstacle.heights, obstacle.far_edge_x_m).summary()
             rows.append({"ablation": variant.mode, "obstacle": name, "size_m": size, **summary})
-    return {"policy": policy.name, "kind": policy.kind, "episodes": episodes, "seed": seed, "wall_s": round(time.perf_counter() - start, 1), "results": rows}
+    return {"policy": policy.name, "kind": policy.kind, "episodes": episodes, "seed": seed, "sim_hz": sim_hz, "wall_s": round(time.perf_counter() - start, 1), "results": rows}
 
 
 def as_table(result: dict) -> str:

@@ -37,11 +37,13 @@ COMMAND_AXES = ("v_x", "v_y", "omega_z")
 @dataclasses.dataclass(frozen=True)
 class SimChoice:
     """Physics an experiment runs on: backend (``mujoco``/``warp``), torch device, MuJoCo C
-    threads (0 = all cores; give cores / processes when several evaluations share a machine)."""
+    threads (0 = all cores; give cores / processes when several evaluations share a machine) and
+    physics rate [Hz] (the paper's 2 kHz; other rates only for sensitivity checks)."""
 
     backend: str = "mujoco"
     device: str = "cpu"
     threads: int = 0
+    sim_hz: float = 2000.0
 
 
 def parse_experiments(spec: str) -> tuple[str, ...]:
@@ -131,7 +133,9 @@ def _env_for(
     policy: EvalPolicy, episodes: int, seed: int, mode: str = "nominal", extra_groups: tuple[str, ...] = (), sim: SimChoice = SimChoice()
 ) -> CassieEnv:
     groups = tuple(dict.fromkeys(policy.groups + ("proprioception",) + extra_groups))
-    config = evaluation_env_config(episodes, seed, groups, randomize=True, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads)
+    config = evaluation_env_config(
+        episodes, seed, groups, sim_hz=sim.sim_hz, randomize=True, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads
+    )
     if "noisy_heights" in groups:
         config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))
     return CassieEnv(config, auto_reset=False)
