@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from perceptive_biped.terrain.curriculum import TerrainConfig, TerrainCurriculum
+from perceptive_biped.terrain.curriculum import TerrainConfig, TerrainCurriculum, resize_curriculum_state
 
 
 def test_linear_ramp_matches_the_paper_schedule():
@@ -40,6 +40,14 @@ def test_fixed_mode_and_state_round_trip_through_json():
         TerrainCurriculum(TerrainConfig(), num_envs=3).load_state_dict(source.state_dict())
     with pytest.raises(ValueError, match="levels"):
         TerrainCurriculum(TerrainConfig(curriculum="adaptive"), num_envs=5).load_state_dict(source.state_dict())
+    # a resized state loads into another env count, levels repeated in order
+    wider = TerrainCurriculum(TerrainConfig(curriculum="adaptive"), num_envs=7)
+    wider.load_state_dict(resize_curriculum_state(source.state_dict(), 7))
+    assert torch.allclose(wider.difficulty, torch.tensor([0.1, 0.9, 0.3, 0.1, 0.9, 0.3, 0.1])) and wider.env_steps == 1234
+    assert resize_curriculum_state(source.state_dict(), 2)["difficulty"] == pytest.approx([0.1, 0.9])
+    assert source.state_dict()["difficulty"] == pytest.approx([0.1, 0.9, 0.3])
+    with pytest.raises(ValueError, match="num_envs >= 1"):
+        resize_curriculum_state(source.state_dict(), 0)
 
 
 def test_mixed_mode_draws_full_difficulty_half_the_time_else_uniform():

@@ -318,9 +318,21 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
 
     with pytest.raises(FileExistsError, match="already holds a run"):
         Trainer(tiny(), tmp_path / "fork", fork_from=source_ckpt, progress=False)
-    wider = dataclasses.replace(tiny(), env=dataclasses.replace(tiny().env, num_envs=6))
-    with pytest.raises(ckpt.CheckpointError, match="num_envs must stay 4, got 6"):
-        Trainer(wider, tmp_path / "wider", fork_from=source_ckpt, progress=False)
+    # more envs: same weights and counters, the per-env levels repeated (env i gets level i mod 4)
+    adaptive = tiny()
+    adaptive = dataclasses.replace(adaptive, env=dataclasses.replace(adaptive.env, terrain=dataclasses.replace(adaptive.env.terrain, curriculum="adaptive")))
+    levelled = Trainer(adaptive, tmp_path / "levelled", progress=False)
+    levelled.train(total_steps=levelled.steps_per_iteration)
+    levelled.env.env.curriculum.difficulty[:] = torch.tensor([0.1, 0.2, 0.3, 0.4])
+    levelled_ckpt = levelled.save()
+    wider = dataclasses.replace(adaptive, env=dataclasses.replace(adaptive.env, num_envs=8))
+    widened = Trainer(wider, tmp_path / "wider", fork_from=levelled_ckpt, progress=False)
+    assert widened.env.num_envs == 8 and widened.steps_per_iteration == 2 * levelled.steps_per_iteration
+    torch.testing.assert_close(widened.env.env.curriculum.difficulty, torch.tensor([0.1, 0.2, 0.3, 0.4] * 2))
+    for name, value in levelled.alg.actor.state_dict().items():
+        torch.testing.assert_close(widened.alg.actor.state_dict()[name], value)
+    widened.train(total_steps=levelled.env_steps + widened.steps_per_iteration)
+    assert (widened.iteration, widened.env_steps) == (2, 3 * levelled.steps_per_iteration)
     with pytest.raises(ckpt.CheckpointError, match="needs a baseline checkpoint"):
         Trainer(tiny("baseline"), tmp_path / "blind", fork_from=source_ckpt, progress=False)
     with pytest.raises(ValueError, match="not resume and fork_from"):

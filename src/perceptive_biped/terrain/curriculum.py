@@ -87,6 +87,16 @@ class TerrainConfig:
         return names, weights / weights.sum()
 
 
+def resize_curriculum_state(state: dict, num_envs: int) -> dict:
+    """A copy of a :meth:`TerrainCurriculum.state_dict` for ``num_envs`` envs: the saved per-env
+    levels are repeated in order (env i gets saved level i mod n), so a fork to a multiple of the
+    saved env count keeps every level and their mean exactly."""
+    levels = list(state["difficulty"])
+    if num_envs < 1 or not levels:
+        raise ValueError(f"resize_curriculum_state needs num_envs >= 1 and saved levels, got {num_envs} and {len(levels)} levels")
+    return {**state, "difficulty": [levels[i % len(levels)] for i in range(num_envs)]}
+
+
 class TerrainCurriculum:
     """Per-env terrain difficulty under one of the curriculum modes."""
 

@@ -28,6 +28,7 @@ from tensordict import TensorDict
 from perceptive_biped.env.cassie_env import GROUP_DIMS
 from perceptive_biped.env.rsl_rl_env import RslRlCassieEnv
 from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_from_teacher
+from perceptive_biped.terrain.curriculum import resize_curriculum_state
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
 
@@ -304,20 +305,23 @@ class Trainer:
 
     def _fork(self, directory: Path) -> dict:
         """Restore ``directory``'s whole training state under this run's config; the source run's
-        progress rows up to the fork are copied so the new run's curves start where it began."""
+        progress rows up to the fork are copied so the new run's curves start where it began.
+        A single-process fork may change ``num_envs`` (larger PPO batches from the same point):
+        the per-env curriculum levels are then repeated to the new count."""
         source = json.loads((directory / ckpt.CONFIG_FILE).read_text())
         if source.get("kind") != self.config.policy:
             raise ckpt.CheckpointError(f"{directory}: --fork-from needs a {self.config.policy} checkpoint, got a {source.get('kind')!r} one")
         saved_envs = source["train_config"]["env"]["num_envs"]
-        if saved_envs != self.config.env.num_envs:
+        if self.world > 1 and saved_envs != self.config.env.num_envs:
             raise ckpt.CheckpointError(
-                f"{directory}: a fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
+                f"{directory}: a data-parallel fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
             )
         source_csv = directory.parent.parent / "progress.csv"
         if self.rank == 0 and source_csv.exists():  # _restore drops the rows after the checkpoint
             self.run_dir.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(source_csv, self._csv_path)
-        self._restore(directory)
+        # another env count repeats the saved per-env levels (curriculum.resize_curriculum_state)
+        self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs)
         self.best_score = -1.0  # checkpoints/best is this run's own
         if self.config.ppo.schedule != "adaptive":  # a fixed schedule runs at its own rate
             self.alg.learning_rate = self.config.ppo.learning_rate
@@ -325,8 +329,10 @@ class Trainer:
                 group["lr"] = self.alg.learning_rate
         return {"path": str(directory), "env_steps": self.env_steps, "iteration": self.iteration, "forked": True}
 
-    def _restore(self, directory: Path) -> None:
+    def _restore(self, directory: Path, resize_curriculum: bool = False) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
+        if resize_curriculum:
+            data["json"]["curriculum"] = resize_curriculum_state(data["json"]["curriculum"], self.env.num_envs)
         ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
         ckpt.load_module_state(self.alg.critic, data["critic"], f"{directory}/{ckpt.STATE_DIR}/critic.safetensors")
         try:
