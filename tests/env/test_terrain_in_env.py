@@ -44,6 +44,24 @@ def test_adaptive_curriculum_lowers_the_level_of_envs_that_fall():
     assert torch.allclose(env.terrain_difficulty, torch.full((3,), 0.4))
 
 
+def test_per_terrain_curriculum_moves_the_level_of_the_terrain_each_env_fell_on():
+    terrain = TerrainConfig(curriculum="adaptive_per_terrain", initial_difficulty=0.5, weights=(("hills", 1.0), ("stairs", 1.0)))
+    env = CassieEnv(EnvConfig(num_envs=4, num_threads=1, terrain=terrain, min_pelvis_height_m=2.0))
+    first = env.terrain_type.clone()
+    assert torch.equal(env.curriculum.terrain_index, first)
+    obs, rewards, dones, extras = env.step(torch.zeros(4, 10))  # every env "falls" at once
+    levels = env.curriculum.levels
+    assert torch.allclose(levels[torch.arange(4), first], torch.full((4,), 0.4))
+    others = torch.ones_like(levels, dtype=torch.bool)
+    others[torch.arange(4), first] = False
+    assert torch.all(levels[others] == 0.5)
+    # the new episodes start at the level of their own drawn terrain
+    torch.testing.assert_close(env.terrain_difficulty, levels[torch.arange(4), env.terrain_type])
+    fell_on = {TERRAIN_TYPES[i] for i in first.tolist()}
+    assert {key for key in extras["log"] if key.startswith("Terrain/fall_fraction_")} == {f"Terrain/fall_fraction_{name}" for name in fell_on}
+    assert all(extras["log"][f"Terrain/fall_fraction_{name}"] == 1.0 for name in fell_on)
+
+
 def test_linear_curriculum_follows_reported_env_steps():
     env = CassieEnv(EnvConfig(num_envs=2, num_threads=1))
     assert torch.all(env.terrain.heights == 0)  # the ramp has not started: flat

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from perceptive_biped.terrain.curriculum import TerrainConfig, TerrainCurriculum, resize_curriculum_state
+from perceptive_biped.terrain.generators import TERRAIN_TYPES
 
 
 def test_linear_ramp_matches_the_paper_schedule():
@@ -48,6 +49,48 @@ def test_fixed_mode_and_state_round_trip_through_json():
     assert source.state_dict()["difficulty"] == pytest.approx([0.1, 0.9, 0.3])
     with pytest.raises(ValueError, match="num_envs >= 1"):
         resize_curriculum_state(source.state_dict(), 0)
+
+
+def test_per_terrain_levels_move_only_for_the_terrain_of_the_episode():
+    hills, squares = TERRAIN_TYPES.index("hills"), TERRAIN_TYPES.index("squares")
+    curriculum = TerrainCurriculum(TerrainConfig(curriculum="adaptive_per_terrain", initial_difficulty=0.5), num_envs=2)
+    ids, rng = torch.arange(2), np.random.default_rng(0)
+    # env 0 keeps succeeding on hills, env 1 keeps falling on squares
+    for _ in range(3):
+        curriculum.draw_for_reset(ids, rng, torch.tensor([hills, squares]))
+        curriculum.episode_end(ids, torch.tensor([True, False]), torch.tensor([False, True]))
+    assert curriculum.levels[0, hills] == pytest.approx(0.8) and curriculum.levels[1, squares] == pytest.approx(0.2)
+    untouched = [i for i in range(len(TERRAIN_TYPES)) if i not in (hills, squares)]
+    assert torch.all(curriculum.levels[:, untouched] == 0.5)
+    assert curriculum.levels[0, squares] == 0.5 and curriculum.levels[1, hills] == 0.5
+    # the next episode starts at the env's level for the type drawn
+    curriculum.draw_for_reset(ids, rng, torch.tensor([squares, hills]))
+    assert torch.allclose(curriculum.difficulty, torch.tensor([0.5, 0.5]))
+    curriculum.draw_for_reset(ids, rng, torch.tensor([hills, squares]))
+    assert torch.allclose(curriculum.difficulty, torch.tensor([0.8, 0.2]))
+    assert curriculum.mean_levels()["hills"] == pytest.approx(0.65) and "flat" not in curriculum.mean_levels()
+    with pytest.raises(ValueError, match="terrain_index"):
+        curriculum.draw_for_reset(ids, rng)
+
+    # JSON round trip, env-count resize, and an adaptive state widened to per-terrain levels
+    restored = TerrainCurriculum(curriculum.config, num_envs=2)
+    restored.load_state_dict(json.loads(json.dumps(curriculum.state_dict())))
+    assert torch.equal(restored.levels, curriculum.levels) and torch.equal(restored.terrain_index, curriculum.terrain_index)
+    wider = TerrainCurriculum(curriculum.config, num_envs=4)
+    wider.load_state_dict(resize_curriculum_state(curriculum.state_dict(), 4))
+    assert torch.equal(wider.levels, curriculum.levels.repeat(2, 1)) and torch.equal(wider.terrain_index, torch.tensor([hills, squares] * 2))
+    adaptive = TerrainCurriculum(TerrainConfig(curriculum="adaptive"), num_envs=2)
+    adaptive.difficulty[:] = torch.tensor([0.3, 0.7])
+    widened = TerrainCurriculum(curriculum.config, num_envs=2)
+    widened.load_state_dict(adaptive.state_dict())
+    assert torch.allclose(widened.levels, torch.tensor([[0.3], [0.7]]).expand(2, len(TERRAIN_TYPES)))
+    with pytest.raises(ValueError, match="mode"):  # per-terrain levels do not fold back into one
+        adaptive.load_state_dict(curriculum.state_dict())
+    broken = curriculum.state_dict()
+    broken["levels"] = [[2.0] * len(TERRAIN_TYPES)] * 2
+    with pytest.raises(ValueError, match="per-terrain levels"):
+        restored.load_state_dict(broken)
+    assert torch.equal(restored.levels, curriculum.levels)  # a rejected state changes nothing
 
 
 def test_mixed_mode_draws_full_difficulty_half_the_time_else_uniform():

@@ -339,6 +339,40 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
         Trainer(tiny(), tmp_path / "source", resume=True, fork_from=source_ckpt, progress=False)
 
 
+def test_a_fork_to_per_terrain_levels_starts_every_terrain_at_the_saved_level_and_logs_them(tmp_path):
+    import csv
+
+    config = tiny()
+    adaptive = dataclasses.replace(config, env=dataclasses.replace(config.env, terrain=dataclasses.replace(config.env.terrain, curriculum="adaptive")))
+    source = Trainer(adaptive, tmp_path / "source", progress=False)
+    source.train(total_steps=source.steps_per_iteration)
+    source.env.env.curriculum.difficulty[:] = torch.tensor([0.1, 0.2, 0.3, 0.4])
+    source_ckpt = source.save()
+    per_terrain = dataclasses.replace(
+        adaptive, env=dataclasses.replace(adaptive.env, terrain=dataclasses.replace(adaptive.env.terrain, curriculum="adaptive_per_terrain"))
+    )
+    fork = Trainer(per_terrain, tmp_path / "fork", fork_from=source_ckpt, progress=False)
+    levels = fork.env.env.curriculum.levels
+    torch.testing.assert_close(levels, torch.tensor([[0.1], [0.2], [0.3], [0.4]]).expand_as(levels))
+    torch.testing.assert_close(fork.env.env.terrain_difficulty, torch.tensor([0.1, 0.2, 0.3, 0.4]))
+    fork.train(total_steps=2 * source.steps_per_iteration)
+    with open(tmp_path / "fork" / "progress.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    names, _ = per_terrain.env.terrain.probabilities()
+    assert [row["iteration"] for row in rows] == ["1", "2"]
+    assert rows[0]["level_hills"] == "" and all(0.0 <= float(rows[1][f"level_{name}"]) <= 1.0 for name in names)
+    assert f"Terrain/fall_fraction_{names[0]}" in rows[0]
+
+
+def test_progress_rows_with_new_columns_rewrite_the_header_and_keep_old_rows(tmp_path):
+    path = tmp_path / "progress.csv"
+    ckpt.append_progress_row(path, {"iteration": 1, "loss": 0.5})
+    ckpt.append_progress_row(path, {"iteration": 2, "loss": 0.4, "level_hills": 0.3})
+    ckpt.append_progress_row(path, {"iteration": 3, "level_hills": 0.35, "loss": 0.3})  # any key order
+    assert path.read_text().splitlines() == ["iteration,loss,level_hills", "1,0.5,", "2,0.4,0.3", "3,0.3,0.35"]
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
 def test_resolve_checkpoint_accepts_a_checkpoint_a_run_directory_or_its_latest_pointer(tmp_path):
     trainer = Trainer(tiny(), tmp_path / "run", progress=False)
     final = trainer.train(total_steps=trainer.steps_per_iteration)

@@ -398,7 +398,8 @@ class CassieEnv:
         """Draw each reset env's terrain type and build it at its curriculum difficulty."""
         names, probabilities = self.config.terrain.probabilities()
         choice = self.rng.choice(len(names), size=len(env_ids), p=probabilities)
-        self.curriculum.draw_for_reset(ids, self.rng)
+        type_index = torch.as_tensor([TERRAIN_TYPES.index(names[c]) for c in choice], device=self.device)
+        self.curriculum.draw_for_reset(ids, self.rng, type_index)
         difficulty = self.curriculum.difficulty[ids].cpu().numpy()
         field = self.config.model.height_field
         changed, heights = [], []
@@ -410,7 +411,6 @@ class CassieEnv:
             changed.append(env)
         if changed:
             self.set_terrain(np.array(changed), np.stack(heights))
-        type_index = torch.as_tensor([TERRAIN_TYPES.index(names[c]) for c in choice], device=self.device)
         self.terrain_type[ids] = type_index
         self.terrain_difficulty[ids] = torch.as_tensor(difficulty, dtype=torch.float32, device=self.device)
 
@@ -430,6 +430,11 @@ class CassieEnv:
         }
         for name, sums in self.episode_term_sums.items():
             log[f"Episode_Reward/{name}"] = float((sums[done_ids] / lengths).mean())
+        if self.config.terrain.enabled:  # which terrain type makes the robot fall
+            types = self.terrain_type[done_ids]
+            fell = failed[done_ids].float()
+            for index in torch.unique(types).tolist():
+                log[f"Terrain/fall_fraction_{TERRAIN_TYPES[index]}"] = float(fell[types == index].mean())
         return log
 
     def _observe_proprioception(self) -> torch.Tensor:

@@ -5,6 +5,10 @@
 * ``adaptive``: each env has its own level; at the end of an episode it rises by ``step_up``
   when the robot covered at least ``progress_fraction`` of the commanded distance and falls by
   ``step_down`` when it fell (the legged_gym / Rudin et al. rule, in difficulty units).
+* ``adaptive_per_terrain``: the same rule with one level per env *and terrain type* (legged_gym
+  keeps a level per terrain column): an episode starts at its env's level for the terrain type
+  drawn, and only that level moves at its end, so a hard type (squares) no longer holds back the
+  level of an easy one (hills), nor the reverse.
 * ``fixed``: every env at ``fixed_difficulty`` (evaluation, tests).
 * ``mixed``: at every reset, difficulty 1 with probability ``full_difficulty_probability``, else
   U(0, 1) (the reference's student data collection).
@@ -23,7 +27,8 @@ import torch
 
 from perceptive_biped.terrain.generators import TERRAIN_TYPES
 
-CURRICULUM_MODES = ("linear", "adaptive", "fixed", "mixed")
+CURRICULUM_MODES = ("linear", "adaptive", "adaptive_per_terrain", "fixed", "mixed")
+ADAPTIVE_MODES = ("adaptive", "adaptive_per_terrain")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,10 +38,10 @@ class TerrainConfig:
     Attributes:
         enabled: False keeps every field flat (no generation at reset).
         weights: sampling weight per terrain type (``TERRAIN_TYPES``); zero-weight types never appear.
-        curriculum: ``linear``, ``adaptive`` or ``fixed`` (module docstring).
+        curriculum: ``linear``, ``adaptive``, ``adaptive_per_terrain``, ``fixed`` or ``mixed`` (module docstring).
         ramp_start_steps / ramp_end_steps: env steps of the linear ramp (paper: 12 M, 40 M).
         fixed_difficulty: difficulty in ``fixed`` mode.
-        initial_difficulty: start level in ``adaptive`` mode.
+        initial_difficulty: start level in the adaptive modes.
         step_up / step_down: adaptive level changes per episode.
         progress_fraction: share of the commanded distance that counts as progress.
         full_difficulty_probability: ``mixed`` mode's chance of difficulty 1 at a reset.
@@ -91,22 +96,28 @@ def resize_curriculum_state(state: dict, num_envs: int) -> dict:
     """A copy of a :meth:`TerrainCurriculum.state_dict` for ``num_envs`` envs: the saved per-env
     levels are repeated in order (env i gets saved level i mod n), so a fork to a multiple of the
     saved env count keeps every level and their mean exactly."""
-    levels = list(state["difficulty"])
-    if num_envs < 1 or not levels:
-        raise ValueError(f"resize_curriculum_state needs num_envs >= 1 and saved levels, got {num_envs} and {len(levels)} levels")
-    return {**state, "difficulty": [levels[i % len(levels)] for i in range(num_envs)]}
+    saved = len(state["difficulty"])
+    if num_envs < 1 or not saved:
+        raise ValueError(f"resize_curriculum_state needs num_envs >= 1 and saved levels, got {num_envs} and {saved} levels")
+    per_env = [key for key in ("difficulty", "levels", "terrain_index") if key in state]
+    return {**state, **{key: [state[key][i % saved] for i in range(num_envs)] for key in per_env}}
 
 
 class TerrainCurriculum:
-    """Per-env terrain difficulty under one of the curriculum modes."""
+    """Per-env terrain difficulty under one of the curriculum modes.
+
+    ``difficulty`` [num_envs] is the level of each env's current episode. In
+    ``adaptive_per_terrain`` mode ``levels`` [num_envs, len(TERRAIN_TYPES)] holds the level of every
+    env and terrain type, and ``terrain_index`` the type of each env's current episode."""
 
     def __init__(self, config: TerrainConfig, num_envs: int, device: torch.device | str = "cpu"):
         self.config = config
         self.env_steps = 0
-        start = {"linear": 0.0, "adaptive": config.initial_difficulty, "fixed": config.fixed_difficulty, "mixed": 1.0}[
-            config.curriculum
-        ]
-        self.difficulty = torch.full((num_envs,), start, dtype=torch.float32, device=torch.device(device))
+        start = {"linear": 0.0, "fixed": config.fixed_difficulty, "mixed": 1.0}.get(config.curriculum, config.initial_difficulty)
+        device = torch.device(device)
+        self.difficulty = torch.full((num_envs,), start, dtype=torch.float32, device=device)
+        self.levels = torch.full((num_envs, len(TERRAIN_TYPES)), start, dtype=torch.float32, device=device)
+        self.terrain_index = torch.zeros(num_envs, dtype=torch.long, device=device)
         if config.curriculum == "linear":
             self.set_env_steps(0)
 
@@ -122,30 +133,73 @@ class TerrainCurriculum:
 
     def episode_end(self, env_ids: torch.Tensor, progressed: torch.Tensor, fell: torch.Tensor) -> None:
         """Adaptive update at the end of the episodes of ``env_ids`` (no-op in other modes)."""
-        if self.config.curriculum != "adaptive" or len(env_ids) == 0:
+        if self.config.curriculum not in ADAPTIVE_MODES or len(env_ids) == 0:
             return
-        level = self.difficulty[env_ids]
-        level = level + self.config.step_up * progressed.float() - self.config.step_down * fell.float()
-        self.difficulty[env_ids] = level.clamp(0.0, 1.0)
+        change = self.config.step_up * progressed.float() - self.config.step_down * fell.float()
+        level = (self.difficulty[env_ids] + change).clamp(0.0, 1.0)
+        self.difficulty[env_ids] = level
+        if self.config.curriculum == "adaptive_per_terrain":
+            self.levels[env_ids, self.terrain_index[env_ids]] = level
 
-    def draw_for_reset(self, env_ids: torch.Tensor, rng: np.random.Generator) -> None:
-        """``mixed`` mode: draw the difficulty of the episodes about to start (no-op otherwise)."""
-        if self.config.curriculum != "mixed" or len(env_ids) == 0:
+    def draw_for_reset(self, env_ids: torch.Tensor, rng: np.random.Generator, terrain_index: torch.Tensor | None = None) -> None:
+        """Set the difficulty of the episodes about to start in ``env_ids``: ``mixed`` mode draws
+        it; ``adaptive_per_terrain`` takes each env's level for its drawn terrain type
+        (``terrain_index``, indices into ``TERRAIN_TYPES``, required there); other modes keep it."""
+        if len(env_ids) == 0:
             return
-        full = rng.random(len(env_ids)) < self.config.full_difficulty_probability
-        level = np.where(full, 1.0, rng.uniform(0.0, 1.0, len(env_ids)))
-        self.difficulty[env_ids] = torch.as_tensor(level, dtype=torch.float32, device=self.difficulty.device)
+        if self.config.curriculum == "adaptive_per_terrain":
+            if terrain_index is None or len(terrain_index) != len(env_ids):
+                raise ValueError("adaptive_per_terrain: draw_for_reset needs one terrain_index per env id")
+            terrain_index = torch.as_tensor(terrain_index, dtype=torch.long, device=self.levels.device)
+            self.terrain_index[env_ids] = terrain_index
+            self.difficulty[env_ids] = self.levels[env_ids, terrain_index]
+        elif self.config.curriculum == "mixed":
+            full = rng.random(len(env_ids)) < self.config.full_difficulty_probability
+            level = np.where(full, 1.0, rng.uniform(0.0, 1.0, len(env_ids)))
+            self.difficulty[env_ids] = torch.as_tensor(level, dtype=torch.float32, device=self.difficulty.device)
+
+    def mean_levels(self) -> dict[str, float]:
+        """``adaptive_per_terrain``: the mean level over envs of each sampled terrain type (else empty)."""
+        if self.config.curriculum != "adaptive_per_terrain":
+            return {}
+        names, _ = self.config.probabilities()
+        return {name: float(self.levels[:, TERRAIN_TYPES.index(name)].mean()) for name in names}
 
     def state_dict(self) -> dict:
-        """JSON-able state: mode, env steps and per-env levels."""
-        return {"curriculum": self.config.curriculum, "env_steps": self.env_steps, "difficulty": self.difficulty.tolist()}
+        """JSON-able state: mode, env steps and per-env levels (and per-terrain levels and types)."""
+        state = {"curriculum": self.config.curriculum, "env_steps": self.env_steps, "difficulty": self.difficulty.tolist()}
+        if self.config.curriculum == "adaptive_per_terrain":
+            state["terrain_types"] = list(TERRAIN_TYPES)
+            state["levels"] = self.levels.tolist()
+            state["terrain_index"] = self.terrain_index.tolist()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict` output; raises on a mode or env-count mismatch."""
-        if state.get("curriculum") != self.config.curriculum:
-            raise ValueError(f"curriculum state is for mode {state.get('curriculum')!r}, this env uses {self.config.curriculum!r}")
+        """Restore :meth:`state_dict` output; raises on a mode or env-count mismatch.
+
+        An ``adaptive`` state also loads into ``adaptive_per_terrain`` (a fork that switches to
+        per-terrain levels): every terrain type of an env starts at that env's saved level."""
+        mode = state.get("curriculum")
+        widening = mode == "adaptive" and self.config.curriculum == "adaptive_per_terrain"
+        if mode != self.config.curriculum and not widening:
+            raise ValueError(f"curriculum state is for mode {mode!r}, this env uses {self.config.curriculum!r}")
         levels = torch.as_tensor(state["difficulty"], dtype=torch.float32)
         if levels.shape != self.difficulty.shape or not torch.all((levels >= 0) & (levels <= 1)):
             raise ValueError(f"curriculum state needs {self.difficulty.shape[0]} levels in [0, 1], got shape {tuple(levels.shape)}")
+        per_terrain = None
+        if mode == "adaptive_per_terrain":
+            if state.get("terrain_types") != list(TERRAIN_TYPES):
+                raise ValueError(f"curriculum state has terrain types {state.get('terrain_types')}, this version has {list(TERRAIN_TYPES)}")
+            per_terrain = torch.as_tensor(state["levels"], dtype=torch.float32)
+            index = torch.as_tensor(state["terrain_index"], dtype=torch.long)
+            if per_terrain.shape != self.levels.shape or not torch.all((per_terrain >= 0) & (per_terrain <= 1)):
+                raise ValueError(f"curriculum state needs {tuple(self.levels.shape)} per-terrain levels in [0, 1], got {tuple(per_terrain.shape)}")
+            if index.shape != self.terrain_index.shape or not torch.all((index >= 0) & (index < len(TERRAIN_TYPES))):
+                raise ValueError(f"curriculum state needs {self.terrain_index.shape[0]} terrain indices, got shape {tuple(index.shape)}")
+        elif widening:
+            per_terrain, index = levels[:, None].expand(self.levels.shape), self.terrain_index.cpu()
         self.env_steps = int(state["env_steps"])
         self.difficulty[:] = levels.to(self.difficulty.device)
+        if per_terrain is not None:
+            self.levels[:] = per_terrain.to(self.levels.device)
+            self.terrain_index[:] = index.to(self.terrain_index.device)

@@ -239,13 +239,30 @@ def restore_env_training_state(env, rng_tensors: dict[str, torch.Tensor], fields
 
 
 def append_progress_row(csv_path: Path, row: dict) -> None:
-    """Append one row to a progress CSV, writing the header (the row's keys) when the file is new."""
+    """Append one row to a progress CSV, writing the header (the row's keys) when the file is new.
+
+    A row with columns the file lacks (a run resumed or forked by a version that logs more)
+    first rewrites the file atomically with the union of the columns, old rows left empty there."""
     import csv
 
     csv_path = Path(csv_path)
-    new = not csv_path.exists()
+    fieldnames = list(row)
+    if csv_path.exists():
+        with open(csv_path, newline="") as handle:
+            header = next(csv.reader(handle), [])
+        fieldnames = header + [key for key in row if key not in header]
+        if len(fieldnames) > len(header) and header:
+            with open(csv_path, newline="") as handle:
+                rows = list(csv.DictReader(handle))
+            tmp = csv_path.with_name(f".{csv_path.name}.tmp")
+            with open(tmp, "w", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=fieldnames, restval="")
+                writer.writeheader()
+                writer.writerows(rows)
+            os.replace(tmp, csv_path)
+    new = not csv_path.exists() or csv_path.stat().st_size == 0
     with open(csv_path, "a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(row))
+        writer = csv.DictWriter(handle, fieldnames=fieldnames, restval="")
         if new:
             writer.writeheader()
         writer.writerow(row)

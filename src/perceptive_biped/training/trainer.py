@@ -378,6 +378,13 @@ class Trainer:
         episode_columns = ["Episode/return", "Episode/length_steps", "Episode/fall_fraction"] + [
             f"Episode_Reward/{term}" for term in self.config.env.rewards.TERMS
         ]
+        terrain = self.config.env.terrain
+        if terrain.enabled:
+            names, _ = terrain.probabilities()
+            episode_columns += [f"Terrain/fall_fraction_{name}" for name in names]
+            for name, level in self.env.env.curriculum.mean_levels().items():
+                row[f"level_{name}"] = level
+                self._writer.add_scalar(f"Curriculum/level_{name}", level, self.env_steps)
         for key in episode_columns:
             row[key] = float(np.mean(episode_logs[key])) if key in episode_logs else float("nan")
         ckpt.append_progress_row(self._csv_path, row)
