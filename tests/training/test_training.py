@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -257,6 +258,18 @@ def test_training_curves_are_plotted_from_progress_csv(tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
     with pytest.raises(FileNotFoundError, match="progress.csv"):
         plot_curves(tmp_path / "nothing")
+
+
+def test_per_terrain_series_reads_the_columns_a_run_logged_later_as_nan_before():
+    from perceptive_biped.training.curves import _smoothed, per_terrain_series
+
+    smoothed = _smoothed(np.array([1.0, np.nan, 3.0, np.nan, np.nan, np.nan]), window=2)
+    np.testing.assert_allclose(smoothed, [1.0, 3.0, 3.0, np.nan, np.nan])
+
+    rows = [{"env_steps": "1", "level_hills": "", "level_stairs": ""}, {"env_steps": "2", "level_hills": "0.4", "level_stairs": "0.1"}]
+    series = per_terrain_series(rows, "level_")
+    assert list(series) == ["hills", "stairs"] and np.isnan(series["hills"][0]) and series["stairs"][1] == 0.1
+    assert per_terrain_series(rows, "Terrain/fall_fraction_") == {} and per_terrain_series([], "level_") == {}
 
 
 def test_checkpoint_files_are_readable_by_others(tmp_path):

@@ -17,6 +17,24 @@ PANELS = (
 )
 
 
+def per_terrain_series(rows: list[dict], prefix: str) -> dict[str, np.ndarray]:
+    """The columns of ``rows`` named ``prefix<terrain>`` (e.g. ``Terrain/fall_fraction_``) as
+    float arrays by terrain name, empty cells (rows logged before the column existed) as NaN."""
+    names = [key[len(prefix) :] for key in (rows[0] if rows else {}) if key.startswith(prefix)]
+    return {name: np.array([float(r.get(prefix + name) or "nan") for r in rows]) for name in names}
+
+
+def _smoothed(values: np.ndarray, window: int = 10) -> np.ndarray:
+    """Moving mean over ``window`` rows of the finite values (len − window + 1 values; NaN where a
+    window holds none): iterations where no episode ended on a terrain type log NaN there."""
+    finite = np.isfinite(values)
+    kernel = np.ones(window)
+    total = np.convolve(np.where(finite, values, 0.0), kernel, mode="valid")
+    count = np.convolve(finite.astype(float), kernel, mode="valid")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan)
+
+
 def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None) -> Path:
     """Plot the standard training curves of ``run_dir`` against env steps; returns the PNG path.
     ``title`` names the run in the figure (default: the directory name)."""
@@ -33,15 +51,32 @@ def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None
     if not rows:
         raise ValueError(f"{path} has no rows yet")
     steps = np.array([float(r["env_steps"]) for r in rows]) / 1e6
-    fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
-    for ax, (key, label) in zip(axes.ravel(), PANELS):
+    by_terrain = [
+        (label, series)
+        for label, series in (
+            ("fall fraction by terrain (10-it. mean)", per_terrain_series(rows, "Terrain/fall_fraction_")),
+            ("curriculum level by terrain", per_terrain_series(rows, "level_")),
+        )
+        if series and any(np.isfinite(values).any() for values in series.values())
+    ]
+    columns = 3 if not by_terrain else 4
+    fig, axes = plt.subplots(2, columns, figsize=(14 if columns == 3 else 18, 7), sharex=True)
+    panels = list(axes.ravel())
+    for ax, (key, label) in zip(panels, PANELS):
         values = np.array([float(r.get(key) or "nan") for r in rows])
         ax.plot(steps, values, lw=0.8, alpha=0.5)
         if len(values) >= 10:
-            kernel = np.ones(10) / 10
-            valid = np.where(np.isnan(values), np.nanmean(values), values)
-            ax.plot(steps[9:], np.convolve(valid, kernel, mode="valid"), lw=1.5)
+            ax.plot(steps[9:], _smoothed(values), lw=1.5)
         ax.set(title=label)
+    for ax, (label, series) in zip(panels[len(PANELS) :], by_terrain):
+        for name, values in series.items():
+            if len(values) >= 10:
+                ax.plot(steps[9:], _smoothed(values), lw=1.2, label=name)
+        ax.set(title=label)
+        if ax.lines:
+            ax.legend(fontsize=7)
+    for ax in panels[len(PANELS) + len(by_terrain) :]:
+        ax.set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("env steps [M]")
     wall_h = float(rows[-1]["wall_s"]) / 3600
