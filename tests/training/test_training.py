@@ -298,6 +298,19 @@ def test_threads_override_applies_on_resume_and_leaves_results_unchanged(tmp_pat
         torch.set_num_threads(saved_threads)
 
 
+def with_curriculum(config: TrainConfig, mode: str) -> TrainConfig:
+    return dataclasses.replace(config, env=dataclasses.replace(config.env, terrain=dataclasses.replace(config.env.terrain, curriculum=mode)))
+
+
+def levelled_adaptive_run(run_dir: Path) -> tuple[TrainConfig, Trainer, Path]:
+    """A one-iteration adaptive-curriculum run whose four envs are then set to levels 0.1–0.4 and checkpointed."""
+    config = with_curriculum(tiny(), "adaptive")
+    trainer = Trainer(config, run_dir, progress=False)
+    trainer.train(total_steps=trainer.steps_per_iteration)
+    trainer.env.env.curriculum.difficulty[:] = torch.tensor([0.1, 0.2, 0.3, 0.4])
+    return config, trainer, trainer.save()
+
+
 def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
     source = Trainer(tiny(), tmp_path / "source", progress=False)
     source_ckpt = source.train(total_steps=2 * source.steps_per_iteration)
@@ -332,12 +345,7 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
     with pytest.raises(FileExistsError, match="already holds a run"):
         Trainer(tiny(), tmp_path / "fork", fork_from=source_ckpt, progress=False)
     # more envs: same weights and counters, the per-env levels repeated (env i gets level i mod 4)
-    adaptive = tiny()
-    adaptive = dataclasses.replace(adaptive, env=dataclasses.replace(adaptive.env, terrain=dataclasses.replace(adaptive.env.terrain, curriculum="adaptive")))
-    levelled = Trainer(adaptive, tmp_path / "levelled", progress=False)
-    levelled.train(total_steps=levelled.steps_per_iteration)
-    levelled.env.env.curriculum.difficulty[:] = torch.tensor([0.1, 0.2, 0.3, 0.4])
-    levelled_ckpt = levelled.save()
+    adaptive, levelled, levelled_ckpt = levelled_adaptive_run(tmp_path / "levelled")
     wider = dataclasses.replace(adaptive, env=dataclasses.replace(adaptive.env, num_envs=8))
     widened = Trainer(wider, tmp_path / "wider", fork_from=levelled_ckpt, progress=False)
     assert widened.env.num_envs == 8 and widened.steps_per_iteration == 2 * levelled.steps_per_iteration
@@ -355,15 +363,8 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
 def test_a_fork_to_per_terrain_levels_starts_every_terrain_at_the_saved_level_and_logs_them(tmp_path):
     import csv
 
-    config = tiny()
-    adaptive = dataclasses.replace(config, env=dataclasses.replace(config.env, terrain=dataclasses.replace(config.env.terrain, curriculum="adaptive")))
-    source = Trainer(adaptive, tmp_path / "source", progress=False)
-    source.train(total_steps=source.steps_per_iteration)
-    source.env.env.curriculum.difficulty[:] = torch.tensor([0.1, 0.2, 0.3, 0.4])
-    source_ckpt = source.save()
-    per_terrain = dataclasses.replace(
-        adaptive, env=dataclasses.replace(adaptive.env, terrain=dataclasses.replace(adaptive.env.terrain, curriculum="adaptive_per_terrain"))
-    )
+    adaptive, source, source_ckpt = levelled_adaptive_run(tmp_path / "source")
+    per_terrain = with_curriculum(adaptive, "adaptive_per_terrain")
     fork = Trainer(per_terrain, tmp_path / "fork", fork_from=source_ckpt, progress=False)
     levels = fork.env.env.curriculum.levels
     torch.testing.assert_close(levels, torch.tensor([[0.1], [0.2], [0.3], [0.4]]).expand_as(levels))
