@@ -364,8 +364,11 @@ def test_a_fork_to_per_terrain_levels_starts_every_terrain_at_the_saved_level_an
     import csv
 
     adaptive, source, source_ckpt = levelled_adaptive_run(tmp_path / "source")
+    # the source's periodic evaluations up to the fork come along, later ones do not
+    (tmp_path / "source" / "evaluations.csv").write_text("iteration,env_steps,score\n1,32,0.5\n2,64,0.6\n")
     per_terrain = with_curriculum(adaptive, "adaptive_per_terrain")
     fork = Trainer(per_terrain, tmp_path / "fork", fork_from=source_ckpt, progress=False)
+    assert (tmp_path / "fork" / "evaluations.csv").read_text().splitlines() == ["iteration,env_steps,score", "1,32,0.5"]
     levels = fork.env.env.curriculum.levels
     torch.testing.assert_close(levels, torch.tensor([[0.1], [0.2], [0.3], [0.4]]).expand_as(levels))
     torch.testing.assert_close(fork.env.env.terrain_difficulty, torch.tensor([0.1, 0.2, 0.3, 0.4]))

@@ -305,7 +305,7 @@ class Trainer:
 
     def _fork(self, directory: Path) -> dict:
         """Restore ``directory``'s whole training state under this run's config; the source run's
-        progress rows up to the fork are copied so the new run's curves start where it began.
+        progress and evaluation rows up to the fork are copied so the new run's curves start where it began.
         A single-process fork may change ``num_envs`` (larger PPO batches from the same point):
         the per-env curriculum levels are then repeated to the new count."""
         source = json.loads((directory / ckpt.CONFIG_FILE).read_text())
@@ -316,10 +316,11 @@ class Trainer:
             raise ckpt.CheckpointError(
                 f"{directory}: a data-parallel fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
             )
-        source_csv = directory.parent.parent / "progress.csv"
-        if self.rank == 0 and source_csv.exists():  # _restore drops the rows after the checkpoint
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(source_csv, self._csv_path)
+        for name in ("progress.csv", EVALUATIONS_FILE):
+            source_csv = directory.parent.parent / name
+            if self.rank == 0 and source_csv.exists():  # _restore drops the rows after the checkpoint
+                self.run_dir.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(source_csv, self.run_dir / name)
         # another env count repeats the saved per-env levels (curriculum.resize_curriculum_state)
         self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs)
         self.best_score = -1.0  # checkpoints/best is this run's own
