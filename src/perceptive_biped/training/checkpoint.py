@@ -254,12 +254,7 @@ def append_progress_row(csv_path: Path, row: dict) -> None:
         if len(fieldnames) > len(header) and header:
             with open(csv_path, newline="") as handle:
                 rows = list(csv.DictReader(handle))
-            tmp = csv_path.with_name(f".{csv_path.name}.tmp")
-            with open(tmp, "w", newline="") as handle:
-                writer = csv.DictWriter(handle, fieldnames=fieldnames, restval="")
-                writer.writeheader()
-                writer.writerows(rows)
-            os.replace(tmp, csv_path)
+            _rewrite_csv(csv_path, fieldnames, rows)
     new = not csv_path.exists() or csv_path.stat().st_size == 0
     with open(csv_path, "a", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fieldnames, restval="")
@@ -281,10 +276,18 @@ def drop_rows_after(csv_path: Path, column: str, last: float) -> int:
     kept = [row for row in rows if float(row[column]) <= last]
     if len(kept) == len(rows):
         return 0
+    _rewrite_csv(csv_path, list(rows[0]), kept)
+    return len(rows) - len(kept)
+
+
+def _rewrite_csv(csv_path: Path, fieldnames: list[str], rows: list[dict]) -> None:
+    """Replace ``csv_path`` atomically (temp file + rename) by ``rows`` under ``fieldnames``;
+    columns a row lacks are left empty."""
+    import csv
+
     tmp = csv_path.with_name(f".{csv_path.name}.tmp")
     with open(tmp, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(handle, fieldnames=fieldnames, restval="")
         writer.writeheader()
-        writer.writerows(kept)
+        writer.writerows(rows)
     os.replace(tmp, csv_path)
-    return len(rows) - len(kept)
