@@ -219,3 +219,29 @@ def test_compare_runs_benchmark_compares_a_column_after_the_fork(tmp_path):
     assert abs(b["mean_last_100"] - 0.02 * 10.5) < 1e-9 and (tmp_path / "ab.png").stat().st_size > 1000
     bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "compare_runs.py"), str(tmp_path / "a"), "--column", "nope"], capture_output=True, text=True)
     assert bad.returncode != 0 and "no column 'nope'" in bad.stderr
+
+
+def test_compare_runs_leaves_empty_iterations_out_of_the_means_and_exports_one_csv(tmp_path):
+    import csv
+
+    (tmp_path / "a").mkdir()
+    with open(tmp_path / "a" / "progress.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=["iteration", "env_steps", "wall_s", "collect_s", "learn_s", "Terrain/fall_fraction_gaps"])
+        writer.writeheader()
+        for i in range(1, 21):  # falls on gaps 0.5 in even iterations; no gap episode ended in odd ones
+            writer.writerow({"iteration": i, "env_steps": 10 * i, "wall_s": i, "collect_s": 1, "learn_s": 1, "Terrain/fall_fraction_gaps": 0.5 if i % 2 == 0 else "nan"})
+    out = tmp_path / "arms.csv"
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "compare_runs.py"), str(tmp_path / "a"), "--after-iteration", "4",
+         "--column", "Terrain/fall_fraction_gaps", "--thresholds", "0.5", "--csv", str(out), "--csv-columns", "Terrain/fall_fraction_gaps", "level_gaps"],
+        capture_output=True, text=True, check=True,
+    )
+    summary = json.loads(result.stdout)[str(tmp_path / "a")]
+    # read as 0, the NaN iterations would halve every mean to 0.25 and the threshold would never be reached
+    assert summary["final_smoothed"] == 0.5 and summary["mean_last_100"] == 0.5
+    assert summary["first_reached"]["0.5"] == {"wall_s": 14.0, "env_steps": 140}
+    with open(out, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert list(rows[0]) == ["arm", "iteration", "env_steps", "wall_s", "Terrain/fall_fraction_gaps", "level_gaps"]
+    assert [r["iteration"] for r in rows] == [str(i) for i in range(5, 21)]
+    assert rows[0]["arm"] == "a" and rows[1]["Terrain/fall_fraction_gaps"] == "0.5" and rows[0]["level_gaps"] == ""

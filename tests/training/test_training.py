@@ -261,9 +261,9 @@ def test_training_curves_are_plotted_from_progress_csv(tmp_path):
 
 
 def test_per_terrain_series_reads_the_columns_a_run_logged_later_as_nan_before():
-    from perceptive_biped.training.curves import _smoothed, per_terrain_series
+    from perceptive_biped.training.curves import moving_mean, per_terrain_series
 
-    smoothed = _smoothed(np.array([1.0, np.nan, 3.0, np.nan, np.nan, np.nan]), window=2)
+    smoothed = moving_mean(np.array([1.0, np.nan, 3.0, np.nan, np.nan, np.nan]), window=2)
     np.testing.assert_allclose(smoothed, [1.0, 3.0, 3.0, np.nan, np.nan])
 
     rows = [{"env_steps": "1", "level_hills": "", "level_stairs": ""}, {"env_steps": "2", "level_hills": "0.4", "level_stairs": "0.1"}]

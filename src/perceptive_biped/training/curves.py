@@ -24,9 +24,10 @@ def per_terrain_series(rows: list[dict], prefix: str) -> dict[str, np.ndarray]:
     return {name: np.array([float(r.get(prefix + name) or "nan") for r in rows]) for name in names}
 
 
-def _smoothed(values: np.ndarray, window: int = 10) -> np.ndarray:
-    """Moving mean over ``window`` rows of the finite values (len − window + 1 values; NaN where a
-    window holds none): iterations where no episode ended on a terrain type log NaN there."""
+def moving_mean(values: np.ndarray, window: int = 10) -> np.ndarray:
+    """Moving mean over ``window`` rows of the finite values, in the values' units (len − window + 1
+    values; NaN where a window holds none). NaN cells are skipped rather than read as 0: an
+    iteration where no episode ended (on a terrain type) logs NaN, not "no falls"."""
     finite = np.isfinite(values)
     kernel = np.ones(window)
     total = np.convolve(np.where(finite, values, 0.0), kernel, mode="valid")
@@ -66,12 +67,12 @@ def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None
         values = np.array([float(r.get(key) or "nan") for r in rows])
         ax.plot(steps, values, lw=0.8, alpha=0.5)
         if len(values) >= 10:
-            ax.plot(steps[9:], _smoothed(values), lw=1.5)
+            ax.plot(steps[9:], moving_mean(values), lw=1.5)
         ax.set(title=label)
     for ax, (label, series) in zip(panels[len(PANELS) :], by_terrain):
         for name, values in series.items():
             if len(values) >= 10:
-                ax.plot(steps[9:], _smoothed(values), lw=1.2, label=name)
+                ax.plot(steps[9:], moving_mean(values), lw=1.2, label=name)
         ax.set(title=label)
         if ax.lines:
             ax.legend(fontsize=7)
