@@ -84,7 +84,7 @@ def write_csv(path: Path, runs: list[Path], columns: list[str], after_iteration:
     name), ``iteration``, ``env_steps``, ``wall_s`` (s) and ``columns``; a column a run lacks is empty."""
     fields = ["arm", "iteration", "env_steps", "wall_s", *[c for c in columns if c not in ("iteration", "env_steps", "wall_s")]]
     with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")
+        writer = csv.DictWriter(handle, fieldnames=fields)
         writer.writeheader()
         for run in runs:
             for row in read_rows(run, after_iteration):
