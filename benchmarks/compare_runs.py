@@ -28,19 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from perceptive_biped.training.curves import moving_mean
+from perceptive_biped.training.curves import column_values, moving_mean
 
 
 def read_rows(run_dir: Path, after_iteration: int = 0) -> list[dict]:
     """The rows of ``run_dir``'s ``progress.csv`` after iteration ``after_iteration``."""
     with open(Path(run_dir) / "progress.csv", newline="") as handle:
         return [r for r in csv.DictReader(handle) if int(r["iteration"]) > after_iteration]
-
-
-def column_values(rows: list[dict], column: str) -> np.ndarray:
-    """``column`` of ``rows`` as floats; empty cells (rows logged before a later version added the
-    column) are NaN."""
-    return np.array([float(r.get(column) or "nan") for r in rows])
 
 
 def summarise(run_dir: Path, thresholds: list[float], window: int = 10, column: str = "mean_return", after_iteration: int = 0) -> dict:

@@ -17,11 +17,17 @@ PANELS = (
 )
 
 
+def column_values(rows: list[dict], column: str) -> np.ndarray:
+    """``column`` of ``progress.csv`` ``rows`` as floats, in the column's units; empty cells (rows
+    logged before a later version added the column) are NaN."""
+    return np.array([float(r.get(column) or "nan") for r in rows])
+
+
 def per_terrain_series(rows: list[dict], prefix: str) -> dict[str, np.ndarray]:
     """The columns of ``rows`` named ``prefix<terrain>`` (e.g. ``Terrain/fall_fraction_``) as
     float arrays by terrain name, empty cells (rows logged before the column existed) as NaN."""
     names = [key[len(prefix) :] for key in (rows[0] if rows else {}) if key.startswith(prefix)]
-    return {name: np.array([float(r.get(prefix + name) or "nan") for r in rows]) for name in names}
+    return {name: column_values(rows, prefix + name) for name in names}
 
 
 def moving_mean(values: np.ndarray, window: int = 10) -> np.ndarray:
@@ -64,7 +70,7 @@ def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None
     fig, axes = plt.subplots(2, columns, figsize=(14 if columns == 3 else 18, 7), sharex=True)
     panels = list(axes.ravel())
     for ax, (key, label) in zip(panels, PANELS):
-        values = np.array([float(r.get(key) or "nan") for r in rows])
+        values = column_values(rows, key)
         ax.plot(steps, values, lw=0.8, alpha=0.5)
         if len(values) >= 10:
             ax.plot(steps[9:], moving_mean(values), lw=1.5)

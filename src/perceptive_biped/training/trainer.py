@@ -316,11 +316,11 @@ class Trainer:
             raise ckpt.CheckpointError(
                 f"{directory}: a data-parallel fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
             )
-        for name in ("progress.csv", EVALUATIONS_FILE):
-            source_csv = directory.parent.parent / name
-            if self.rank == 0 and source_csv.exists():  # _restore drops the rows after the checkpoint
-                self.run_dir.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(source_csv, self.run_dir / name)
+        if self.rank == 0:  # _restore drops the copied rows after the checkpoint
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            for name in ("progress.csv", EVALUATIONS_FILE):
+                if (directory.parent.parent / name).exists():
+                    shutil.copyfile(directory.parent.parent / name, self.run_dir / name)
         # another env count repeats the saved per-env levels (curriculum.resize_curriculum_state)
         self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs)
         self.best_score = -1.0  # checkpoints/best is this run's own
