@@ -403,9 +403,10 @@ def test_resolve_checkpoint_accepts_a_checkpoint_a_run_directory_or_its_latest_p
 @pytest.mark.parametrize("policy", ["teacher", "baseline"])
 def test_the_update_replays_the_rollouts_action_distributions_exactly(tmp_path, policy):
     """Before any optimizer step, PPO's KL between the rollout's and the update's action
-    distributions must be 0: the recurrent minibatches rebuild each trajectory's hidden state across
-    the resets inside the rollout, and the observation normaliser only moves after the update. A
-    mismatch here would inflate the KL that drives the adaptive learning rate."""
+    distributions must be 0, also for trajectories that start at a reset inside the rollout (the
+    recurrent minibatches split there and restart from the stored hidden state; the
+    ``ppo_update_kl`` benchmark test has no resets). A mismatch would inflate the KL that drives
+    the adaptive learning rate."""
     config = tiny(policy)
     config = dataclasses.replace(
         config,
