@@ -147,16 +147,19 @@ def test_train_rejects_a_negative_thread_count(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
-def test_ppo_update_kl_benchmark_sees_no_kl_before_the_first_gradient_step(tmp_path):
+@pytest.mark.parametrize("policy", ["teacher", "baseline"])
+def test_ppo_update_kl_benchmark_sees_no_kl_before_the_first_gradient_step(tmp_path, policy):
     import dataclasses
 
     from perceptive_biped.training.config import preset
     from perceptive_biped.training.trainer import Trainer
 
-    config = preset("default", "teacher")
+    config = preset("default", policy)
     config = dataclasses.replace(
         config,
-        env=dataclasses.replace(config.env, num_envs=4, num_threads=1),
+        # 6-step episodes time out inside every 8-step rollout, so the recurrent minibatches must
+        # also replay trajectories that start at a reset from their stored hidden state
+        env=dataclasses.replace(config.env, num_envs=4, num_threads=1, episode_length_steps=6),
         ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=2, num_learning_epochs=2),
     )
     Trainer(config, tmp_path / "run", progress=False).train(total_steps=32)

@@ -399,36 +399,3 @@ def test_resolve_checkpoint_accepts_a_checkpoint_a_run_directory_or_its_latest_p
         with pytest.raises(ckpt.CheckpointError, match="neither a checkpoint directory"):
             ckpt.resolve_checkpoint(bad)
 
-
-@pytest.mark.parametrize("policy", ["teacher", "baseline"])
-def test_the_update_replays_the_rollouts_action_distributions_exactly(tmp_path, policy):
-    """Before any optimizer step, PPO's KL between the rollout's and the update's action
-    distributions must be 0, also for trajectories that start at a reset inside the rollout (the
-    recurrent minibatches split there and restart from the stored hidden state; the
-    ``ppo_update_kl`` benchmark test has no resets). A mismatch would inflate the KL that drives
-    the adaptive learning rate."""
-    config = tiny(policy)
-    config = dataclasses.replace(
-        config,
-        env=dataclasses.replace(config.env, episode_length_steps=12),
-        ppo=dataclasses.replace(config.ppo, num_steps_per_env=32, num_mini_batches=2, num_learning_epochs=2),
-    )
-    trainer = Trainer(config, tmp_path, progress=False)
-    trainer.train(total_steps=trainer.steps_per_iteration)  # the normaliser has seen one rollout
-    kl_per_minibatch: list[float] = []
-    kl_divergence = trainer.alg.actor.get_kl_divergence
-
-    def record(old, new):
-        kl = kl_divergence(old, new)
-        kl_per_minibatch.append(float(kl.mean()))
-        return kl
-
-    trainer.alg.actor.get_kl_divergence = record
-    trainer.alg.optimizer.step = lambda *args, **kwargs: None
-    obs, _ = trainer.collect_rollout(trainer.env.get_observations())
-    assert bool(trainer.alg.storage.dones.any()), "the rollout must contain resets to test the hidden-state replay"
-    with torch.inference_mode():
-        trainer.alg.compute_returns(obs)
-    trainer.alg.update()
-    assert len(kl_per_minibatch) == 4
-    assert max(kl_per_minibatch) < 1e-9
