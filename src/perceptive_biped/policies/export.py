@@ -14,6 +14,7 @@ PD gains, torque limits, rates and joint names.
 from __future__ import annotations
 
 import copy
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -65,20 +66,24 @@ def export_onnx(actor: LocomotionRNNModel, config: dict, out_path: Path) -> tupl
     dims = config["group_dims"]
     inputs = [torch.zeros(1, dims[g]) for g in step.groups] + list(zero_state(actor))
     input_names = [*step.groups, "h_in", "c_in"]
-    tmp = out_path.with_name(f".{out_path.name}.tmp")
-    torch.onnx.export(
-        step,
-        tuple(inputs),
-        str(tmp),
-        input_names=input_names,
-        output_names=["actions", "h_out", "c_out"],
-        opset_version=18,
-        dynamo=False,
-    )
-    tmp.replace(out_path)
+    _export_atomic(step, tuple(inputs), out_path, input_names, ["actions", "h_out", "c_out"])
     metadata_path = out_path.with_name("metadata.json")
     write_json_atomic(metadata_path, deployment_metadata(actor, config, input_names))
     return out_path, metadata_path
+
+
+def _export_atomic(module: nn.Module, inputs: tuple, out_path: Path, input_names: list[str], output_names: list[str]) -> None:
+    """Trace ``module`` at batch 1 into ``out_path`` (ONNX opset 18) through a temp file and a rename."""
+    tmp = out_path.with_name(f".{out_path.name}.tmp")
+    with warnings.catch_warnings():
+        # The exporter warns that an LSTM traced without h0/c0 inputs breaks at other batch sizes;
+        # here the states are graph inputs and the graph is for one robot, so the warning does not apply.
+        warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size other than 1")
+        # Shape checks branch on Python ints at trace time; the graph is traced at the one shape it
+        # serves, and the ONNX tests compare its outputs with PyTorch's.
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning, message="Converting a tensor to a Python boolean")
+        torch.onnx.export(module, inputs, str(tmp), input_names=input_names, output_names=output_names, opset_version=18, dynamo=False)
+    tmp.replace(out_path)
 
 
 def robot_contract() -> dict:
@@ -173,9 +178,7 @@ def export_student_onnx(student: nn.Module, config: dict, out_path: Path) -> tup
     step = StudentStep(student)
     state = student.initial_state(1)
     inputs = (torch.zeros(1, 44), torch.zeros(1, 636) - 1.0, state.gru1, state.gru2, state.lstm_h, state.lstm_c)
-    tmp = out_path.with_name(f".{out_path.name}.tmp")
-    torch.onnx.export(step, inputs, str(tmp), input_names=STUDENT_INPUTS, output_names=STUDENT_OUTPUTS, opset_version=18, dynamo=False)
-    tmp.replace(out_path)
+    _export_atomic(step, inputs, out_path, STUDENT_INPUTS, STUDENT_OUTPUTS)
     metadata = {
         "format": 1,
         "policy": "student",
