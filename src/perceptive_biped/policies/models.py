@@ -135,6 +135,7 @@ class LocomotionRNNModel(RNNModel):
             self.obs_normalizer.update(torch.cat([obs[g] for g in self.flat_groups], dim=-1))  # type: ignore
 
     def as_onnx(self, verbose: bool = False) -> nn.Module:  # pragma: no cover - replaced by policies.export
+        """Refuse rsl_rl's exporter, which does not know the height encoder; see ``policies.export``."""
         raise NotImplementedError("use perceptive_biped.policies.export for ONNX export")
 
 
