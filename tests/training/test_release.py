@@ -6,7 +6,7 @@ import pytest
 
 from perceptive_biped.evaluation.policies import load_eval_policy
 from perceptive_biped.training import checkpoint as ckpt
-from perceptive_biped.training.release import curve_rows, release
+from perceptive_biped.training.release import curve_rows, release, steps_before_counter
 
 
 def test_release_writes_weights_onnx_curves_without_training_state(tmp_path, tiny_teacher):
@@ -31,3 +31,21 @@ def test_release_writes_weights_onnx_curves_without_training_state(tmp_path, tin
     assert release(source, out) == out and not (out / "progress.csv").exists()
     with pytest.raises(ckpt.CheckpointError):
         release(tmp_path / "missing", tmp_path / "x")
+
+
+def test_steps_before_counter_adds_warm_starts_but_not_forks(tmp_path):
+    flat = {"path": "flat/iter_1", "env_steps": 100, "iteration": 1, "critic_loaded": True, "init_from": None}
+    # fork of a fork of a run warm-started from a run that was itself warm-started from `flat`
+    chain = {"path": "b", "env_steps": 900, "forked": True, "init_from": {"path": "a", "env_steps": 700, "forked": True, "init_from": {"path": "w", "env_steps": 40, "init_from": flat}}}
+    assert steps_before_counter(chain) == 40 + 100
+    assert steps_before_counter(None) == 0
+    assert steps_before_counter({"path": "distilled", "epoch": 3, "env_steps": None}) is None  # a dataset student counts no env steps
+    # a fork recorded without its source's history: read it from the source checkpoint, or give up
+    old_fork = {"path": str(tmp_path / "source" / "iter_2"), "env_steps": 700, "forked": True}
+    assert steps_before_counter(dict(old_fork)) is None
+    (tmp_path / "source" / "iter_2").mkdir(parents=True)
+    (tmp_path / "source" / "iter_2" / ckpt.CONFIG_FILE).write_text(json.dumps({"init_from": flat}))
+    record = dict(old_fork)
+    assert steps_before_counter(record) == 100 and record["init_from"] == flat
+    # a warm start recorded before chains were kept counts its own steps, as releases always did
+    assert steps_before_counter({"path": str(tmp_path / "gone"), "env_steps": 55, "iteration": 3}) == 55

@@ -13,6 +13,7 @@ import torch
 
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import PPOConfig, ScheduleConfig, TrainConfig, from_dict, preset, to_dict
+from perceptive_biped.training.release import steps_before_counter
 from perceptive_biped.training.trainer import Trainer, load_policy
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -69,9 +70,13 @@ def test_init_from_warm_starts_weights_but_not_counters(tmp_path):
     for name, value in source.alg.critic.state_dict().items():
         assert torch.equal(warm.alg.critic.state_dict()[name], value), name
     assert warm.env_steps == 0 and warm.iteration == 0
-    assert warm.init_from == {"path": str(source_ckpt), "env_steps": source.env_steps, "iteration": 1, "critic_loaded": True}
+    assert warm.init_from == {"path": str(source_ckpt), "env_steps": source.env_steps, "iteration": 1, "critic_loaded": True, "init_from": None}
     saved = warm.train(total_steps=warm.steps_per_iteration)
     assert json.loads((saved / ckpt.CONFIG_FILE).read_text())["init_from"]["env_steps"] == source.env_steps
+    # a fork of the warm-started run goes on from its counter and keeps its history: only the warm start is added
+    fork = Trainer(tiny(), tmp_path / "fork", progress=False, fork_from=saved)
+    assert fork.env_steps == warm.env_steps and fork.init_from["init_from"] == warm.init_from
+    assert steps_before_counter(fork.init_from) == source.env_steps
     # resuming the warm-started run keeps the provenance
     assert Trainer(tiny(), tmp_path / "warm", progress=False, resume=True).init_from == warm.init_from
     # a recurrent critic cannot take the asymmetric critic's weights: actor only
@@ -324,7 +329,7 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
     resumed.train(total_steps=3 * source.steps_per_iteration)
     same = Trainer(tiny(), tmp_path / "same", fork_from=source_ckpt, progress=False)
     assert (same.iteration, same.env_steps) == (2, 2 * source.steps_per_iteration)
-    assert same.init_from == {"path": str(source_ckpt), "env_steps": same.env_steps, "iteration": 2, "forked": True}
+    assert same.init_from == {"path": str(source_ckpt), "env_steps": same.env_steps, "iteration": 2, "forked": True, "init_from": None}
     same.train(total_steps=3 * source.steps_per_iteration)
     for name, value in resumed.alg.actor.state_dict().items():
         torch.testing.assert_close(same.alg.actor.state_dict()[name], value)

@@ -35,6 +35,32 @@ def curve_rows(progress_csv: Path, column: str, last: float) -> list[dict]:
     return [latest[key] for key in sorted(latest)]
 
 
+def steps_before_counter(init_from: dict | None) -> int | None:
+    """Env steps trained before a run's own ``env_steps`` counter began, following its ``init_from`` chain.
+
+    A warm start (``--init-from``) restarts the counter, so its source's steps are added; a fork
+    (``--fork-from``) continues the source's counter, so they are already counted, but the
+    source's own warm start is not. Records written before chains were kept are completed from
+    the source checkpoint's ``config.json`` when it is still on disk (the records are completed in place). Returns
+    0 without a warm start and None where the chain is broken: a fork whose source history is
+    unknown, or a source without an env-step count (a dataset-distilled student).
+    """
+    steps, record = 0, init_from
+    while record is not None:
+        if "init_from" not in record:
+            source_config = Path(record["path"]) / ckpt.CONFIG_FILE
+            if source_config.exists():
+                record["init_from"] = json.loads(source_config.read_text()).get("init_from")
+            elif record.get("forked"):
+                return None
+        if not record.get("forked"):
+            if record.get("env_steps") is None:
+                return None
+            steps += int(record["env_steps"])
+        record = record.get("init_from")
+    return steps
+
+
 def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
     """Write the shipped-policy directory ``out`` for ``checkpoint`` (see the module docstring)."""
     from perceptive_biped.policies.export import export_checkpoint
@@ -64,8 +90,9 @@ def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
     state_json = checkpoint / ckpt.STATE_DIR / "state.json"
     if state_json.exists():
         info["wall_s"] = json.loads(state_json.read_text()).get("wall_s")
-    if info["init_from"] and info["env_steps"] is not None and info["init_from"].get("env_steps") is not None:
-        info["env_steps_including_init"] = info["env_steps"] + info["init_from"]["env_steps"]
+    before = steps_before_counter(info["init_from"])
+    if info["env_steps"] is not None and before is not None:
+        info["env_steps_including_init"] = info["env_steps"] + before
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
     try:

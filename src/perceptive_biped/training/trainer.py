@@ -274,7 +274,7 @@ class Trainer:
         for a baseline run is folded into a blind actor (:func:`blind_state_from_teacher`).
 
         The new run's counters, optimizer, schedules and curriculum start from zero; the source
-        and its env-step count are recorded in every checkpoint as ``init_from``.
+        and its env-step count (and the source's own ``init_from``) are recorded in every checkpoint as ``init_from``.
         """
         data = ckpt.load_checkpoint(directory)
         source_kind = data["config"].get("kind")
@@ -301,6 +301,7 @@ class Trainer:
             "env_steps": int(data["config"].get("env_steps", 0)),
             "iteration": int(data["config"].get("iteration", 0)),
             "critic_loaded": critic_loaded,
+            "init_from": data["config"].get("init_from"),  # the source's own history, for the total step count
         }
 
     def _fork(self, directory: Path) -> dict:
@@ -328,7 +329,8 @@ class Trainer:
             self.alg.learning_rate = self.config.ppo.learning_rate
             for group in self.alg.optimizer.param_groups:
                 group["lr"] = self.alg.learning_rate
-        return {"path": str(directory), "env_steps": self.env_steps, "iteration": self.iteration, "forked": True}
+        # a fork's counters go on from the source's, whose own warm start they do not include
+        return {"path": str(directory), "env_steps": self.env_steps, "iteration": self.iteration, "forked": True, "init_from": source.get("init_from")}
 
     def _restore(self, directory: Path, resize_curriculum: bool = False) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
