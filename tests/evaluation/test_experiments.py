@@ -35,11 +35,26 @@ def test_command_profiles_follow_the_paper():
     assert wz[149, 2] == 1 and wz[150, 2] == -1 and wz[249, 2] == -1 and wz[250, 2] == 0 and not vx[:, 1:].any()
 
 
-def test_experiments_write_rows_figures_and_report(tmp_path):
+def test_experiments_write_rows_figures_and_report(tmp_path, monkeypatch):
+    bars = []
+
+    class RecordingBar:  # stands in for tqdm: the bar's total must be the conditions actually run
+        def __init__(self, total, **kwargs):
+            self.total, self.n = total, 0
+            bars.append(self)
+
+        def update(self, n=1):
+            self.n += n
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr("tqdm.tqdm", RecordingBar)
     policies = [load_eval_policy("zero"), load_eval_policy("random")]
     results = {}
     for name in ("step", "command"):
         results[name] = run_experiment(name, policies, episodes=2)
+        assert bars[-1].n == bars[-1].total == len(results[name]["results"])
         paths = write_outputs(results[name], tmp_path)
         assert all(p.stat().st_size > 0 for p in paths) and {p.suffix for p in paths} == {".json", ".csv", ".png", ".svg"}
     rows = json.loads((tmp_path / "step.json").read_text())["results"]

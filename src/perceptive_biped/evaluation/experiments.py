@@ -154,9 +154,13 @@ def run_experiment(
     sim_backend: str = "mujoco",
     device: str = "cpu",
     threads: int = 0,
+    progress: bool = True,
 ) -> dict:
     """Run experiment ``name`` for every policy on ``sim_backend`` physics (``threads`` MuJoCo C
-    threads, 0 = all cores) with env and policy on ``device``; returns ``{"results": rows, ...}``."""
+    threads, 0 = all cores) with env and policy on ``device``; returns ``{"results": rows, ...}``.
+    ``progress`` shows a bar over (policy, condition) pairs on stderr."""
+    from tqdm import tqdm
+
     sim = SimChoice(sim_backend, device, threads)
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; allowed: {EXPERIMENTS + ('all',)}")
@@ -164,11 +168,15 @@ def run_experiment(
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
     start = time.perf_counter()
     rows, extra = [], {}
+    conditions = {"terrain": len(TERRAINS), "step": len(STEP_HEIGHTS_M), "trench": len(TRENCH_WIDTHS_M), "stair_descent": len(STAIR_RISES_M), "command": len(COMMAND_AXES)}
+    runs = len(policies) * conditions[name] if name in conditions else sum(p.kind == "student" for p in policies)
+    bar = tqdm(total=runs, desc=name, unit="condition", disable=not progress, leave=False)
     for policy in policies:
         if name == "denoise":
             if policy.kind != "student":
                 continue
             extra.setdefault("denoise", {})[policy.name] = _denoise(policy, episodes, seed, sim)
+            bar.update()
             continue
         env = _env_for(policy, episodes, seed, sim=sim)
         field = env.config.model.height_field
@@ -176,11 +184,13 @@ def run_experiment(
             for terrain in TERRAINS:
                 heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, 1.0) for i in range(episodes)])
                 rows.append(_row(policy, terrain, run_episodes(policy, env, heights)))
+                bar.update()
         elif name in ("step", "trench", "stair_descent"):
             build, values = {"step": (step_terrain, STEP_HEIGHTS_M), "trench": (trench_terrain, TRENCH_WIDTHS_M), "stair_descent": (stair_descent_terrain, STAIR_RISES_M)}[name]
             for value in values:
                 obstacle = build(value, field)
                 rows.append(_row(policy, value, run_episodes(policy, env, obstacle.heights, obstacle.far_edge_x_m)))
+                bar.update()
         elif name == "command":
             heights = np.stack([generate_terrain("squares", np.random.default_rng([seed, i]), field, 1.0) for i in range(episodes)])
             for axis in COMMAND_AXES:
@@ -198,6 +208,8 @@ def run_experiment(
                 row["actual_mean"] = [None if np.isnan(v) else float(v) for v in mean]
                 row["actual_std"] = [None if np.isnan(v) else float(v) for v in std]
                 rows.append(row)
+                bar.update()
+    bar.close()
     return {"experiment": name, "episodes": episodes, "seed": seed, "wall_s": round(time.perf_counter() - start, 1), "results": rows, **extra}
 
 
