@@ -40,10 +40,10 @@ def steps_before_counter(init_from: dict | None) -> int | None:
 
     A warm start (``--init-from``) restarts the counter, so its source's steps are added; a fork
     (``--fork-from``) continues the source's counter, so they are already counted, but the
-    source's own warm start is not. Records written before chains were kept are completed from
-    the source checkpoint's ``config.json`` when it is still on disk (the records are completed in place). Returns
-    0 without a warm start and None where the chain is broken: a fork whose source history is
-    unknown, or a source without an env-step count (a dataset-distilled student).
+    source's own warm start is not. Records written before chains were kept are completed, in
+    place, from the source checkpoint's ``config.json`` when it is still on disk. Returns 0 without
+    a warm start and None where the chain is broken: a fork whose source history is unknown, or a
+    source without an env-step count (a dataset-distilled student).
     """
     steps, record = 0, init_from
     while record is not None:
