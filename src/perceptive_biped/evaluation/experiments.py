@@ -168,8 +168,9 @@ def run_experiment(
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
     start = time.perf_counter()
     rows, extra = [], {}
-    conditions = {"terrain": len(TERRAINS), "step": len(STEP_HEIGHTS_M), "trench": len(TRENCH_WIDTHS_M), "stair_descent": len(STAIR_RISES_M), "command": len(COMMAND_AXES)}
-    runs = len(policies) * conditions[name] if name in conditions else sum(p.kind == "student" for p in policies)
+    obstacles = {"step": (step_terrain, STEP_HEIGHTS_M), "trench": (trench_terrain, TRENCH_WIDTHS_M), "stair_descent": (stair_descent_terrain, STAIR_RISES_M)}
+    conditions = {"terrain": TERRAINS, "command": COMMAND_AXES, **{key: values for key, (_, values) in obstacles.items()}}
+    runs = len(policies) * len(conditions[name]) if name in conditions else sum(p.kind == "student" for p in policies)
     bar = tqdm(total=runs, desc=name, unit="condition", disable=not progress, leave=False)
     for policy in policies:
         if name == "denoise":
@@ -185,8 +186,8 @@ def run_experiment(
                 heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, 1.0) for i in range(episodes)])
                 rows.append(_row(policy, terrain, run_episodes(policy, env, heights)))
                 bar.update()
-        elif name in ("step", "trench", "stair_descent"):
-            build, values = {"step": (step_terrain, STEP_HEIGHTS_M), "trench": (trench_terrain, TRENCH_WIDTHS_M), "stair_descent": (stair_descent_terrain, STAIR_RISES_M)}[name]
+        elif name in obstacles:
+            build, values = obstacles[name]
             for value in values:
                 obstacle = build(value, field)
                 rows.append(_row(policy, value, run_episodes(policy, env, obstacle.heights, obstacle.far_edge_x_m)))
