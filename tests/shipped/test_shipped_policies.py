@@ -38,7 +38,8 @@ def test_terrain_release_is_consistent(kind):
     config = onnx_matches_pytorch(directory)
     release = json.loads((directory / "release.json").read_text())
     assert release["kind"] == config["kind"] == kind and release["env_steps"] == config["env_steps"] > 0
-    assert release["init_from"]["env_steps"] == json.loads((SHIPPED / "walk_check.json").read_text())["env_steps_trained"]
+    flat_steps = json.loads((SHIPPED / "walk_check.json").read_text())["env_steps_trained"]
+    assert release["env_steps_including_init"] - release["env_steps"] == flat_steps  # forks add nothing; the flat warm start does
     assert not (directory / "training_state").exists()
     iterations = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
     assert iterations == list(range(1, config["iteration"] + 1))  # each iteration once, up to the release
@@ -54,7 +55,7 @@ def test_flat_teacher_loads_and_its_onnx_matches_pytorch():
 
 def test_baseline_and_teacher_shared_the_flat_phase_and_the_terrain_steps():
     teacher, baseline = (json.loads((CHECKPOINTS / kind / "release.json").read_text()) for kind in ("teacher", "baseline"))
-    assert baseline["env_steps"] == teacher["env_steps"] and baseline["init_from"]["env_steps"] == teacher["init_from"]["env_steps"]
+    assert baseline["env_steps"] == teacher["env_steps"] and baseline["env_steps_including_init"] == teacher["env_steps_including_init"]
 
 
 def test_student_release_matches_its_onnx_and_names_its_teacher():
@@ -75,7 +76,8 @@ def test_student_release_matches_its_onnx_and_names_its_teacher():
     got = run_onnx(directory / "policy.onnx", inputs)
     np.testing.assert_allclose(got[0], expected[0].numpy(), atol=1e-5)
     release = json.loads((directory / "release.json").read_text())
-    teacher_steps = json.loads((CHECKPOINTS / "teacher" / "config.json").read_text())["env_steps"]
-    assert release["kind"] == "student" and release["teacher"] == "checkpoints/teacher" and release["teacher_env_steps"] == teacher_steps
+    teacher = json.loads((CHECKPOINTS / "teacher" / "release.json").read_text())
+    # Distilled from the checkpoint the shipped teacher was released from.
+    assert release["kind"] == "student" and release["teacher"] == teacher["source"] and release["teacher_env_steps"] == teacher["env_steps"]
     epochs = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
     assert epochs == list(range(1, config["epoch"] + 1)) and (directory / "training_curves.png").stat().st_size > 10_000
