@@ -15,6 +15,11 @@ CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 SHIPPED = CHECKPOINTS / "flat_teacher"
 
 
+def release_of(name: str) -> dict:
+    """The ``release.json`` that ``perceptive-biped release`` wrote for ``checkpoints/<name>``."""
+    return json.loads((CHECKPOINTS / name / "release.json").read_text())
+
+
 def onnx_matches_pytorch(directory: Path) -> dict:
     """Assert the directory's ONNX export reproduces its PyTorch actions; return its config."""
     actor, config = load_policy(directory)
@@ -36,7 +41,7 @@ def onnx_matches_pytorch(directory: Path) -> dict:
 def test_terrain_release_is_consistent(kind):
     directory = CHECKPOINTS / kind
     config = onnx_matches_pytorch(directory)
-    release = json.loads((directory / "release.json").read_text())
+    release = release_of(kind)
     assert release["kind"] == config["kind"] == kind and release["env_steps"] == config["env_steps"] > 0
     flat_steps = json.loads((SHIPPED / "walk_check.json").read_text())["env_steps_trained"]
     assert release["env_steps_including_init"] - release["env_steps"] == flat_steps  # forks add nothing; the flat warm start does
@@ -54,7 +59,7 @@ def test_flat_teacher_loads_and_its_onnx_matches_pytorch():
 
 
 def test_baseline_and_teacher_shared_the_flat_phase_and_the_terrain_steps():
-    teacher, baseline = (json.loads((CHECKPOINTS / kind / "release.json").read_text()) for kind in ("teacher", "baseline"))
+    teacher, baseline = release_of("teacher"), release_of("baseline")
     assert baseline["env_steps"] == teacher["env_steps"] and baseline["env_steps_including_init"] == teacher["env_steps_including_init"]
 
 
@@ -75,8 +80,7 @@ def test_student_release_matches_its_onnx_and_names_its_teacher():
     inputs.update({name: s.numpy() for name, s in zip(("gru1_in", "gru2_in", "h_in", "c_in"), states)})
     got = run_onnx(directory / "policy.onnx", inputs)
     np.testing.assert_allclose(got[0], expected[0].numpy(), atol=1e-5)
-    release = json.loads((directory / "release.json").read_text())
-    teacher = json.loads((CHECKPOINTS / "teacher" / "release.json").read_text())
+    release, teacher = release_of("student"), release_of("teacher")
     # Distilled from the checkpoint the shipped teacher was released from.
     assert release["kind"] == "student" and release["teacher"] == teacher["source"] and release["teacher_env_steps"] == teacher["env_steps"]
     epochs = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
