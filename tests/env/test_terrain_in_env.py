@@ -79,3 +79,37 @@ def test_same_seed_same_terrain_and_noise():
 
     (h1, n1), (h2, n2), (h3, _) = first_obs(4), first_obs(4), first_obs(5)
     assert torch.equal(h1, h2) and torch.equal(n1, n2) and not torch.equal(h1, h3)
+
+
+def test_commanded_displacement_integrates_the_heading_frame_command_at_the_actual_yaw():
+    import mujoco
+
+    env = CassieEnv(EnvConfig(num_envs=3, num_threads=1, terrain=TerrainConfig(enabled=False), min_pelvis_height_m=0.0))
+    ids = np.arange(3)
+    # spawn facing 1 rad to the left so that heading and world frames differ
+    qpos = env.physics.qpos.copy()
+    spawn = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(spawn, np.array([0.0, 0.0, 1.0]), 1.0)
+    for i in ids:
+        mujoco.mju_mulQuat(qpos[i, 3:7], spawn, qpos[i, 3:7].copy())
+    env.physics.reset(ids, qpos, np.zeros_like(env.physics.qvel), np.repeat(env._home_ctrl[None], 3, 0))
+    env.commands[:] = torch.tensor([[1.0, 0.0, 0.0], [0.0, -0.5, 0.3], [-0.6, 0.4, 0.0]])
+    env.command_change_step[:] = 10**6
+    expected = np.zeros((3, 2))
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(20):
+        env.step(torch.randn(3, 10, generator=generator) * 0.3)
+        for i in ids:
+            rotation = np.zeros(9)
+            mujoco.mju_quat2Mat(rotation, env.physics.qpos[i, 3:7])
+            yaw = np.arctan2(rotation[3], rotation[0])
+            command = env.commands[i, :2].numpy().astype(float)
+            expected[i] += env.policy_dt_s * np.array(
+                [np.cos(yaw) * command[0] - np.sin(yaw) * command[1], np.sin(yaw) * command[0] + np.cos(yaw) * command[1]]
+            )
+    assert not env.episode_length_buf.eq(0).any()  # no env ended (and was reset) on the way
+    np.testing.assert_allclose(env.commanded_displacement.numpy(), expected, atol=1e-5)
+    np.testing.assert_allclose(env.commanded_distance.numpy(), 20 * env.policy_dt_s * np.array([1.0, 0.5, np.hypot(0.6, 0.4)]), rtol=1e-5)
+    assert np.linalg.norm(expected[0] - [20 * env.policy_dt_s, 0.0]) > 0.1  # the yaw mattered
+    env.reset_envs(np.array([0]))
+    assert torch.all(env.commanded_displacement[0] == 0) and torch.all(env.commanded_displacement[1] != 0)

@@ -1,5 +1,7 @@
 """Exactly-N-episode evaluation."""
 
+from pathlib import Path
+
 import numpy as np
 
 from perceptive_biped.env import CassieEnv
@@ -40,3 +42,29 @@ def test_pass_requires_ending_beyond_the_obstacle():
     terrain = step_terrain(0.1, env.config.model.height_field)
     results = run_episodes(StandStill(), env, terrain.heights, terrain.far_edge_x_m)
     assert results.passed is not None and not results.passed.any()  # standing still passes nothing
+
+
+def test_the_command_trace_is_in_the_heading_frame_like_the_commands():
+    import mujoco
+
+    # the shipped blind baseline walks forward; spawned facing world +y, it walks along world +y
+    policy = load_eval_policy(Path(__file__).resolve().parents[2] / "checkpoints" / "baseline")
+    env = CassieEnv(evaluation_env_config(2, 0, policy.groups), auto_reset=False)
+    turned = np.zeros(4)
+    mujoco.mju_mulQuat(turned, np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]), env._home_qpos[3:7].copy())
+    env._home_qpos[3:7] = turned
+    profile = np.tile([1.0, 0.0, 0.0], (env.max_episode_length, 1))
+    results = run_episodes(policy, env, command_profile=profile, record=True)
+    trace = results.trace
+    assert trace["actual"].shape == (300, 2, 3) and trace["alive"][-1].all()
+    # the last recorded velocity against MuJoCo's own rotation of the final world-frame velocity
+    for i in range(2):
+        rotation = np.zeros(9)
+        mujoco.mju_quat2Mat(rotation, env.physics.qpos[i, 3:7])
+        yaw = np.arctan2(rotation[3], rotation[0])
+        world = env.physics.qvel[i, :2]
+        heading = [np.cos(yaw) * world[0] + np.sin(yaw) * world[1], -np.sin(yaw) * world[0] + np.cos(yaw) * world[1]]
+        np.testing.assert_allclose(trace["actual"][-1, i, :2], heading, atol=1e-4)
+        np.testing.assert_allclose(trace["actual"][-1, i, 2], env.physics.qvel[i, 5], atol=1e-4)
+    forward, lateral = trace["actual"][50:].mean(axis=(0, 1))[:2]
+    assert forward > 0.4 and abs(lateral) < 0.3 < abs(env.state.base_pos[:, 1].mean())

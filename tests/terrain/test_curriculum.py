@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from perceptive_biped.terrain.curriculum import TerrainConfig, TerrainCurriculum, resize_curriculum_state
+from perceptive_biped.terrain.curriculum import TerrainConfig, TerrainCurriculum, episode_progressed, resize_curriculum_state
 from perceptive_biped.terrain.generators import TERRAIN_TYPES
 
 
@@ -121,3 +121,34 @@ def test_sampling_weights_normalise_and_skip_zero_weights():
 def test_invalid_terrain_configs_are_rejected(kwargs, message):
     with pytest.raises(ValueError, match=message):
         TerrainConfig(**kwargs)
+
+
+def test_progress_rules_against_hand_worked_episodes():
+    # per episode: end point [m], commanded path length [m], commanded displacement [m], fell
+    cases = {
+        "forward, walked 4 of 7.5 m": ((4.0, 0.0), 7.5, (7.5, 0.0), False),
+        "forward, walked 3 of 7.5 m": ((3.0, 0.0), 7.5, (7.5, 0.0), False),
+        "forward 3 m then back 3 m, followed": ((0.2, 0.1), 6.0, (0.0, 0.0), False),
+        "backward 5 m, walked forward instead": ((4.0, 0.0), 5.0, (-5.0, 0.0), False),
+        "standing, drifted 0.3 m": ((0.3, 0.0), 0.0, (0.0, 0.0), False),
+        "standing, drifted 0.7 m": ((0.7, 0.0), 0.0, (0.0, 0.0), False),
+        "forward, walked 7.5 m, then fell": ((7.5, 0.0), 7.5, (7.5, 0.0), True),
+    }
+    end, path, displacement, fell = (torch.tensor([case[k] for case in cases.values()]) for k in range(4))
+    net = episode_progressed(TerrainConfig(), end, path, displacement, fell)
+    # f = 0.5: net distance >= 0.5 path; displacement error <= 0.5 max(path, 1 m)
+    tracked = episode_progressed(TerrainConfig(progress_rule="commanded_displacement"), end, path, displacement, fell)
+    assert dict(zip(cases, net.tolist())) == dict(zip(cases, [True, False, False, True, False, False, False]))
+    assert dict(zip(cases, tracked.tolist())) == dict(zip(cases, [True, False, True, False, True, False, False]))
+    stricter = TerrainConfig(progress_rule="commanded_displacement", progress_fraction=0.8, progress_min_path_m=2.0)
+    # error 0.3 m <= 0.2 * 2 m; error 0.7 m is not; error 3.5 m > 0.2 * 7.5 m
+    assert episode_progressed(stricter, end, path, displacement, fell).tolist() == [False, False, True, False, True, False, False]
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [({"progress_rule": "distance"}, "progress_rule must be one of"), ({"progress_min_path_m": -1.0}, "progress_min_path_m")],
+)
+def test_invalid_progress_settings_are_rejected(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        TerrainConfig(**overrides)

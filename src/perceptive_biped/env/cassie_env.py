@@ -38,7 +38,7 @@ from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 from perceptive_biped.sensing.heights import FootHeightSampler
 from perceptive_biped.sensing.noise import HeightNoise
 from perceptive_biped.sim.batched import as_env_ids, make_physics
-from perceptive_biped.terrain.curriculum import TerrainCurriculum
+from perceptive_biped.terrain.curriculum import TerrainCurriculum, episode_progressed
 from perceptive_biped.terrain.field import TerrainHeights
 from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
 
@@ -169,6 +169,9 @@ class CassieEnv:
         """Index into ``TERRAIN_TYPES`` of each env's current terrain."""
         self._field_is_flat = np.ones(n, dtype=bool)
         self.commanded_distance = torch.zeros(n, device=dev)
+        """Commanded path length ∫‖(v_x, v_y)_cmd‖ dt of each env's episode so far [m]."""
+        self.commanded_displacement = torch.zeros(n, 2, device=dev)
+        """Commanded displacement ∫ R(ψ) (v_x, v_y)_cmd dt [m], world frame, with the robot's actual yaw ψ."""
         self.randomization_factors = torch.ones(n, 4, device=dev)
         self.episode_returns = torch.zeros(n, device=dev)
         self.episode_term_sums = {name: torch.zeros(n, device=dev) for name in config.rewards.TERMS}
@@ -246,6 +249,8 @@ class CassieEnv:
             self.episode_term_sums[name] += torch.where(diverged, torch.zeros_like(value), value)
 
         self.commanded_distance += torch.linalg.vector_norm(self.commands[:, :2], dim=-1) * self.policy_dt_s
+        # rotating by −ψ takes the heading-frame command to the world frame (its third entry, ω_z, is unused)
+        self.commanded_displacement += rotate_into_heading(self.commands, -state.yaw)[:, :2] * self.policy_dt_s
         if self.height_noise is not None:
             self.height_noise.advance(self.episode_length_buf)
         if cfg.commands.resample_during_episode:
@@ -260,9 +265,13 @@ class CassieEnv:
         if bool(dones.any()):
             done_ids = torch.nonzero(dones).flatten()
             extras["log"] = self._episode_log(done_ids, failed, diverged, time_out)
-            walked = torch.linalg.vector_norm(state.base_pos[done_ids, :2], dim=-1)
-            goal = self.commanded_distance[done_ids]
-            progressed = (goal > 0) & (walked >= cfg.terrain.progress_fraction * goal) & ~failed[done_ids]
+            progressed = episode_progressed(
+                cfg.terrain,
+                state.base_pos[done_ids, :2],
+                self.commanded_distance[done_ids],
+                self.commanded_displacement[done_ids],
+                failed[done_ids],
+            )
             self.curriculum.episode_end(done_ids, progressed, failed[done_ids])
             if self.auto_reset:
                 self._reset_envs(done_ids.cpu().numpy())
@@ -383,6 +392,7 @@ class CassieEnv:
         self.previous_targets[ids] = self.neutral_targets
         self.air_time[ids] = 0.0
         self.commanded_distance[ids] = 0.0
+        self.commanded_displacement[ids] = 0.0
         self.episode_returns[ids] = 0.0
         for sums in self.episode_term_sums.values():
             sums[ids] = 0.0

@@ -22,6 +22,7 @@ import torch
 
 from perceptive_biped.env.cassie_env import CassieEnv
 from perceptive_biped.env.config import CommandConfig, DomainRandomizationConfig, EnvConfig
+from perceptive_biped.env.rotations import rotate_into_heading
 from perceptive_biped.robot.cassie import CassieModelConfig, HeightFieldConfig
 
 EVALUATION_FIELD = HeightFieldConfig(half_extent_m=11.0)
@@ -106,8 +107,8 @@ def run_episodes(
 
     ``heights_m`` is one field (rows, cols) for every env or one per env (N, rows, cols); None keeps
     the fields. ``command_profile`` (T, 3) sets every env's command at each step. With ``record``,
-    the result carries ``trace``: commanded and actual (world v_x, v_y, body ω_z) velocities per
-    step, (T, N, 3) each, and the alive mask (T, N).
+    the result carries ``trace``: commanded and actual (heading-frame v_x, v_y [m/s], ω_z [rad/s])
+    velocities per step, (T, N, 3) each, and the alive mask (T, N).
     """
     n = env.num_envs
     if heights_m is not None:
@@ -131,7 +132,9 @@ def run_episodes(
         actions = policy.act(obs)
         obs, _, dones, extras = env.step(actions)
         if record:
-            actual = torch.stack([env.state.base_lin_vel_world[:, 0], env.state.base_lin_vel_world[:, 1], env.state.base_ang_vel[:, 2]], -1)
+            # heading frame, like the commands: world-frame v_y would pick up v_x sin(heading drift)
+            actual = rotate_into_heading(env.state.base_lin_vel_world, env.state.yaw)
+            actual[:, 2] = env.state.base_ang_vel[:, 2]
             trace["commanded"].append(commanded.cpu().numpy())
             trace["actual"].append(actual.cpu().numpy())
             trace["alive"].append(alive.cpu().numpy().copy())

@@ -3,8 +3,8 @@
 * ``linear`` (the paper's): difficulty c = clip((t − start) / (end − start), 0, 1) for all envs,
   where t is the total number of environment steps the trainer reports (paper: 12 M → 40 M).
 * ``adaptive``: each env has its own level; at the end of an episode it rises by ``step_up``
-  when the robot covered at least ``progress_fraction`` of the commanded distance and falls by
-  ``step_down`` when it fell (the legged_gym / Rudin et al. rule, in difficulty units).
+  when the robot made progress (``progress_rule``, below) and falls by ``step_down`` when it fell
+  (the legged_gym / Rudin et al. rule, in difficulty units).
 * ``adaptive_per_terrain``: the same rule with one level per env *and terrain type* (legged_gym
   keeps a level per terrain column): an episode starts at its env's level for the terrain type
   drawn, and only that level moves at its end, so a hard type (squares) no longer holds back the
@@ -12,6 +12,19 @@
 * ``fixed``: every env at ``fixed_difficulty`` (evaluation, tests).
 * ``mixed``: at every reset, difficulty 1 with probability ``full_difficulty_probability``, else
   U(0, 1) (the reference's student data collection).
+
+Progress rules (:func:`episode_progressed`), for an episode that did not fall:
+
+* ``net_distance`` (legged_gym's): the distance from the spawn point reaches ``progress_fraction``
+  of the commanded path length ∫‖(v_x, v_y)_cmd‖ dt. Right for forward-only commands; under a
+  command mix it fails correctly walked episodes (forward then backward nets ≈ 0, a turning walk
+  runs a circle, a zero command has goal 0).
+* ``commanded_displacement``: the end point lies within (1 − ``progress_fraction``) ·
+  max(path length, ``progress_min_path_m``) of the commanded displacement ∫ R(ψ) (v_x, v_y)_cmd dt,
+  the heading-frame command integrated with the robot's actual yaw ψ. A straight forward walk
+  passes as under ``net_distance`` (at f = 0.5: ≥ half the path, now also in the right direction);
+  backward, mixed and turning commands pass when followed; standing passes within
+  (1 − f) · ``progress_min_path_m`` of the spawn point.
 
 The state (mode, step count, per-env levels) round-trips through :meth:`state_dict` as plain
 JSON-able values, for checkpoints.
@@ -28,6 +41,7 @@ import torch
 from perceptive_biped.terrain.generators import TERRAIN_TYPES
 
 CURRICULUM_MODES = ("linear", "adaptive", "adaptive_per_terrain", "fixed", "mixed")
+PROGRESS_RULES = ("net_distance", "commanded_displacement")
 ADAPTIVE_MODES = ("adaptive", "adaptive_per_terrain")
 
 
@@ -44,6 +58,9 @@ class TerrainConfig:
         initial_difficulty: start level in the adaptive modes.
         step_up / step_down: adaptive level changes per episode.
         progress_fraction: share of the commanded distance that counts as progress.
+        progress_rule: ``net_distance`` or ``commanded_displacement`` (module docstring).
+        progress_min_path_m: ``commanded_displacement``'s floor on the path length [m], so that a
+            standing or turn-in-place command has a tolerance (1 − progress_fraction) times this.
         full_difficulty_probability: ``mixed`` mode's chance of difficulty 1 at a reset.
     """
 
@@ -65,6 +82,8 @@ class TerrainConfig:
     step_up: float = 0.1
     step_down: float = 0.1
     progress_fraction: float = 0.5
+    progress_rule: str = "net_distance"
+    progress_min_path_m: float = 1.0
     full_difficulty_probability: float = 0.5
 
     def __post_init__(self) -> None:
@@ -76,6 +95,10 @@ class TerrainConfig:
             raise ValueError(f"TerrainConfig.weights must be >= 0 with a positive sum, got {self.weights!r}")
         if self.curriculum not in CURRICULUM_MODES:
             raise ValueError(f"TerrainConfig.curriculum must be one of {CURRICULUM_MODES}, got {self.curriculum!r}")
+        if self.progress_rule not in PROGRESS_RULES:
+            raise ValueError(f"TerrainConfig.progress_rule must be one of {PROGRESS_RULES}, got {self.progress_rule!r}")
+        if not (math.isfinite(self.progress_min_path_m) and self.progress_min_path_m >= 0):
+            raise ValueError(f"TerrainConfig.progress_min_path_m must be a finite length >= 0 m, got {self.progress_min_path_m!r}")
         if not 0 <= self.ramp_start_steps < self.ramp_end_steps:
             raise ValueError(
                 f"TerrainConfig: need 0 <= ramp_start_steps < ramp_end_steps, got {self.ramp_start_steps}, {self.ramp_end_steps}"
@@ -90,6 +113,29 @@ class TerrainConfig:
         names = tuple(name for name, w in self.weights if w > 0)
         weights = np.array([w for _, w in self.weights if w > 0])
         return names, weights / weights.sum()
+
+
+def episode_progressed(
+    config: TerrainConfig,
+    end_xy_m: torch.Tensor,
+    commanded_path_m: torch.Tensor,
+    commanded_displacement_m: torch.Tensor,
+    fell: torch.Tensor,
+) -> torch.Tensor:
+    """Whether each finished episode made progress under ``config.progress_rule`` (module docstring).
+
+    ``end_xy_m`` (N, 2): end position relative to the spawn point [m]; ``commanded_path_m`` (N,):
+    ∫‖(v_x, v_y)_cmd‖ dt [m]; ``commanded_displacement_m`` (N, 2): ∫ R(ψ) (v_x, v_y)_cmd dt [m];
+    ``fell`` (N,) bool. A fallen episode never progresses.
+    """
+    f = config.progress_fraction
+    if config.progress_rule == "net_distance":
+        walked = torch.linalg.vector_norm(end_xy_m, dim=-1)
+        reached = (commanded_path_m > 0) & (walked >= f * commanded_path_m)
+    else:
+        error = torch.linalg.vector_norm(end_xy_m - commanded_displacement_m, dim=-1)
+        reached = error <= (1.0 - f) * commanded_path_m.clamp(min=config.progress_min_path_m)
+    return reached & ~fell
 
 
 def resize_curriculum_state(state: dict, num_envs: int) -> dict:
