@@ -37,3 +37,19 @@ def tiny_teacher(tmp_path):
         return Trainer(config, tmp_path / name, progress=False).train(total_steps=16)
 
     return make
+
+
+@pytest.fixture
+def yaw_rotation():
+    """``rotation(quat)``: the 2 × 2 matrix R(ψ) of a (w, x, y, z) quaternion's yaw ψ, taken from
+    MuJoCo's own rotation matrix (R(ψ) maps heading-frame xy to world xy, R(ψ)ᵀ the reverse)."""
+    import mujoco
+    import numpy as np
+
+    def rotation(quat) -> "np.ndarray":
+        matrix = np.zeros(9)
+        mujoco.mju_quat2Mat(matrix, np.asarray(quat, dtype=float))
+        yaw = np.arctan2(matrix[3], matrix[0])
+        return np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+
+    return rotation

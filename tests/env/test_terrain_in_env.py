@@ -81,7 +81,7 @@ def test_same_seed_same_terrain_and_noise():
     assert torch.equal(h1, h2) and torch.equal(n1, n2) and not torch.equal(h1, h3)
 
 
-def test_commanded_displacement_integrates_the_heading_frame_command_at_the_actual_yaw():
+def test_commanded_displacement_integrates_the_heading_frame_command_at_the_actual_yaw(yaw_rotation):
     import mujoco
 
     env = CassieEnv(EnvConfig(num_envs=3, num_threads=1, terrain=TerrainConfig(enabled=False), min_pelvis_height_m=0.0))
@@ -100,13 +100,7 @@ def test_commanded_displacement_integrates_the_heading_frame_command_at_the_actu
     for _ in range(20):
         env.step(torch.randn(3, 10, generator=generator) * 0.3)
         for i in ids:
-            rotation = np.zeros(9)
-            mujoco.mju_quat2Mat(rotation, env.physics.qpos[i, 3:7])
-            yaw = np.arctan2(rotation[3], rotation[0])
-            command = env.commands[i, :2].numpy().astype(float)
-            expected[i] += env.policy_dt_s * np.array(
-                [np.cos(yaw) * command[0] - np.sin(yaw) * command[1], np.sin(yaw) * command[0] + np.cos(yaw) * command[1]]
-            )
+            expected[i] += env.policy_dt_s * yaw_rotation(env.physics.qpos[i, 3:7]) @ env.commands[i, :2].numpy()
     assert not env.episode_length_buf.eq(0).any()  # no env ended (and was reset) on the way
     np.testing.assert_allclose(env.commanded_displacement.numpy(), expected, atol=1e-5)
     np.testing.assert_allclose(env.commanded_distance.numpy(), 20 * env.policy_dt_s * np.array([1.0, 0.5, np.hypot(0.6, 0.4)]), rtol=1e-5)

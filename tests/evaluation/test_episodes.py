@@ -44,7 +44,7 @@ def test_pass_requires_ending_beyond_the_obstacle():
     assert results.passed is not None and not results.passed.any()  # standing still passes nothing
 
 
-def test_the_command_trace_is_in_the_heading_frame_like_the_commands():
+def test_the_command_trace_is_in_the_heading_frame_like_the_commands(yaw_rotation):
     import mujoco
 
     # the shipped blind baseline walks forward; spawned facing world +y, it walks along world +y
@@ -59,11 +59,7 @@ def test_the_command_trace_is_in_the_heading_frame_like_the_commands():
     assert trace["actual"].shape == (300, 2, 3) and trace["alive"][-1].all()
     # the last recorded velocity against MuJoCo's own rotation of the final world-frame velocity
     for i in range(2):
-        rotation = np.zeros(9)
-        mujoco.mju_quat2Mat(rotation, env.physics.qpos[i, 3:7])
-        yaw = np.arctan2(rotation[3], rotation[0])
-        world = env.physics.qvel[i, :2]
-        heading = [np.cos(yaw) * world[0] + np.sin(yaw) * world[1], -np.sin(yaw) * world[0] + np.cos(yaw) * world[1]]
+        heading = yaw_rotation(env.physics.qpos[i, 3:7]).T @ env.physics.qvel[i, :2]
         np.testing.assert_allclose(trace["actual"][-1, i, :2], heading, atol=1e-4)
         np.testing.assert_allclose(trace["actual"][-1, i, 2], env.physics.qvel[i, 5], atol=1e-4)
     forward, lateral = trace["actual"][50:].mean(axis=(0, 1))[:2]

@@ -116,6 +116,8 @@ def test_sampling_weights_normalise_and_skip_zero_weights():
         ({"curriculum": "cosine"}, "curriculum"),
         ({"ramp_start_steps": 5.0, "ramp_end_steps": 1.0}, "ramp_start_steps"),
         ({"fixed_difficulty": 1.5}, "fixed_difficulty"),
+        ({"progress_rule": "distance"}, "progress_rule must be one of"),
+        ({"progress_min_path_m": -1.0}, "progress_min_path_m"),
     ],
 )
 def test_invalid_terrain_configs_are_rejected(kwargs, message):
@@ -143,12 +145,3 @@ def test_progress_rules_against_hand_worked_episodes():
     stricter = TerrainConfig(progress_rule="commanded_displacement", progress_fraction=0.8, progress_min_path_m=2.0)
     # error 0.3 m <= 0.2 * 2 m; error 0.7 m is not; error 3.5 m > 0.2 * 7.5 m
     assert episode_progressed(stricter, end, path, displacement, fell).tolist() == [False, False, True, False, True, False, False]
-
-
-@pytest.mark.parametrize(
-    ("overrides", "message"),
-    [({"progress_rule": "distance"}, "progress_rule must be one of"), ({"progress_min_path_m": -1.0}, "progress_min_path_m")],
-)
-def test_invalid_progress_settings_are_rejected(overrides, message):
-    with pytest.raises(ValueError, match=message):
-        TerrainConfig(**overrides)
