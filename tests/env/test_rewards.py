@@ -114,6 +114,21 @@ def test_torque_action_and_limit_terms():
     )
 
 
+@pytest.mark.parametrize(
+    ("command", "velocity", "expected"),
+    [
+        ([-1.0, 0.0, 0.0], [0.6, 0.3, 0.0], -0.6),  # walking forward against a backward command
+        ([-1.0, 0.0, 0.0], [-0.4, 0.0, 0.0], 0.4),
+        ([-1.0, 0.0, 0.0], [-2.0, 0.0, 0.0], 1.0),  # capped beyond the commanded speed
+        ([1.0, 0.0, 0.0], [-3.0, 0.0, 0.0], -1.0),
+        ([0.0, 0.5, 0.0], [0.0, 0.25, 0.0], 0.5),  # a fraction of the commanded speed, not m/s
+        ([0.0, 0.0, 1.0], [0.7, 0.2, 0.0], 0.0),  # no walking command: nothing to follow
+    ],
+)
+def test_lin_vel_linear_is_the_clipped_fraction_of_the_commanded_speed(command, velocity, expected):
+    assert term("lin_vel_linear", command=[command], base_lin_vel=[velocity]) == pytest.approx(expected, abs=1e-6)
+
+
 def test_total_follows_the_paper_formula_and_the_gait_switch():
     inputs = make_inputs(
         foot_force=[[100.0, 20.0]],
@@ -139,3 +154,13 @@ def test_reward_config_rejects_bad_values():
         RewardConfig(lin_vel=float("nan"))
     with pytest.raises(ValueError, match="contact_threshold_n"):
         RewardConfig(contact_threshold_n=0.0)
+
+
+def test_a_lin_vel_linear_weight_adds_its_weighted_term_to_the_total():
+    inputs = make_inputs(command=[[-1.0, 0.0, 0.0]], base_lin_vel=[[0.6, 0.0, 0.0]])
+    weighted = RewardConfig(lin_vel_linear=0.5)
+    total_default, terms_default = compute_rewards(inputs, CFG, 0.0)
+    total_weighted, terms_weighted = compute_rewards(inputs, weighted, 0.0)
+    assert "lin_vel_linear" not in terms_default
+    assert float(terms_weighted["lin_vel_linear"][0]) == pytest.approx(-0.3, abs=1e-6)
+    assert float(total_weighted[0] - total_default[0]) == pytest.approx(-0.3, abs=1e-6)

@@ -108,6 +108,9 @@ class RewardConfig:
     action_limit: float = 0.1
     termination: float = 0.0
     lin_vel_mse: float = 0.0
+    # not in the paper or the reference (weight 0): stays linear far from the command, where the
+    # exp-shaped velocity terms are flat and give no gradient for reversing a forward gait
+    lin_vel_linear: float = 0.0
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
     foot_force_scale_n: float = 300.0
@@ -132,6 +135,7 @@ class RewardConfig:
         "action_limit",
         "termination",
         "lin_vel_mse",
+        "lin_vel_linear",
     )
 
     def __post_init__(self) -> None:

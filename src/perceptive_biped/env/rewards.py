@@ -159,6 +159,18 @@ def lin_vel_mse(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     return torch.exp(-2.5 * ((x.command[:, :2] - x.base_lin_vel[:, :2]) ** 2).sum(-1))
 
 
+def lin_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """clip(c·v / ‖c‖², −1, 1) for a walking command c_xy [m/s], 0 at zero command (dimensionless).
+
+    The velocity along the command as a fraction of the commanded speed: −1 walking at that speed
+    the opposite way, 1 at or beyond it. Linear in between, unlike ``lin_vel`` and ``lin_vel_mse``.
+    """
+    command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
+    speed_sq = (command**2).sum(-1)
+    fraction = (command * velocity).sum(-1) / torch.clamp(speed_sq, min=1e-12)
+    return torch.where(speed_sq == 0, torch.zeros_like(fraction), torch.clamp(fraction, -1.0, 1.0))
+
+
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {
     name: globals()[name] for name in RewardConfig.TERMS
 }
