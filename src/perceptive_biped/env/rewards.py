@@ -89,10 +89,15 @@ def single_foot(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     return ((x.foot_force > cfg.contact_threshold_n).sum(-1) == 1).to(x.roll.dtype)
 
 
+def _along_command(x: RewardInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Planar command c_xy (N, 2) [m/s], pelvis velocity v_xy (N, 2) [m/s] and c·v (N,) [m²/s²]."""
+    command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
+    return command, velocity, (command * velocity).sum(-1)
+
+
 def lin_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """Velocity along the command: exp(−2.5‖v‖²) at zero command, 1 at or beyond it, else exp(−2(c·v − 1)²)."""
-    command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
-    along = (command * velocity).sum(-1)
+    command, velocity, along = _along_command(x)
     standing = torch.exp(-2.5 * (velocity**2).sum(-1))
     moving = torch.where(along >= 1.0, torch.ones_like(along), torch.exp(-2.0 * (along - 1.0) ** 2))
     return torch.where((command**2).sum(-1) == 0, standing, moving)
@@ -109,9 +114,8 @@ def ang_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
 
 def lin_ort_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """exp(−5‖v − (c·v)c‖): penalises velocity orthogonal to the commanded direction."""
-    command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
-    along = (command * velocity).sum(-1, keepdim=True)
-    return torch.exp(-5.0 * torch.linalg.vector_norm(velocity - along * command, dim=-1))
+    command, velocity, along = _along_command(x)
+    return torch.exp(-5.0 * torch.linalg.vector_norm(velocity - along[:, None] * command, dim=-1))
 
 
 def foot_orient(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -165,9 +169,9 @@ def lin_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     The velocity along the command as a fraction of the commanded speed: −1 walking at that speed
     the opposite way, 1 at or beyond it. Linear in between, unlike ``lin_vel`` and ``lin_vel_mse``.
     """
-    command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
+    command, _, along = _along_command(x)
     speed_sq = (command**2).sum(-1)
-    fraction = (command * velocity).sum(-1) / torch.clamp(speed_sq, min=1e-12)
+    fraction = along / torch.clamp(speed_sq, min=1e-12)
     return torch.where(speed_sq == 0, torch.zeros_like(fraction), torch.clamp(fraction, -1.0, 1.0))
 
 
