@@ -8,7 +8,8 @@ Subcommands:
     train  teacher|baseline: recurrent PPO training with checkpoints and resume; student: distillation.
     export a checkpoint to ONNX + metadata.json.
     release  ship a checkpoint (weights without training state, ONNX, curves, release.json).
-    walk-check  flat-ground walking check of a policy (N seeded episodes, 1 m/s forward).
+    walk-check  flat-ground walking check of a policy (N seeded episodes, 1 m/s forward, or any
+                of the command mix's directions).
     collect  teacher rollouts for student distillation; `train student` distils from them.
     evaluate  the paper's experiments (JSON, CSV, figures, report.md).
     play   render a policy over a terrain to MP4 / filmstrip, or steer it interactively.
@@ -21,7 +22,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
@@ -481,16 +482,19 @@ def run_release(args: ReleaseArgs) -> Path:
 
 @dataclasses.dataclass
 class WalkCheckArgs:
-    """Flat-ground walking check: 1 m/s forward, exactly N seeded, domain-randomised episodes at 2 kHz."""
+    """Flat-ground walking check: a constant command (1 m/s forward unless --direction says otherwise),
+    exactly N seeded, domain-randomised episodes at 2 kHz."""
 
     policy: Path
     """Policy checkpoint directory."""
+    direction: Literal["forward", "backward", "left", "right", "turn_left", "turn_right", "all"] = "forward"
+    """Command: walk at 1 m/s forward, backward, left or right, turn in place at ±1 rad/s, or ``all`` of them."""
     episodes: int = 50
     """Episodes (one per env, run in parallel)."""
     seed: int = 0
     """Env seed."""
     min_speed: float = 0.7
-    """Forward speed [m/s] an episode must average, without falling, to count as walking."""
+    """Velocity along the command [m/s, rad/s for turns] an episode must average, without falling, to count as walking."""
     json_out: Path | None = None
     """Also write the result here."""
 
@@ -499,7 +503,7 @@ def run_walk_check(args: WalkCheckArgs) -> dict:
     """Run the check and print JSON."""
     from perceptive_biped.evaluation.episodes import flat_walk_check
 
-    result = flat_walk_check(args.policy, episodes=args.episodes, seed=args.seed, min_speed_m_s=args.min_speed)
+    result = flat_walk_check(args.policy, episodes=args.episodes, seed=args.seed, min_speed_m_s=args.min_speed, direction=args.direction)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json_out is not None:

@@ -64,3 +64,49 @@ def test_the_command_trace_is_in_the_heading_frame_like_the_commands(yaw_rotatio
         np.testing.assert_allclose(trace["actual"][-1, i, 2], env.physics.qvel[i, 5], atol=1e-4)
     forward, lateral = trace["actual"][50:].mean(axis=(0, 1))[:2]
     assert forward > 0.4 and abs(lateral) < 0.3 < abs(env.state.base_pos[:, 1].mean())
+
+
+def test_mean_speed_along_a_direction_is_that_projection_of_the_world_velocity():
+    import dataclasses
+
+    import pytest
+
+    policy = load_eval_policy(Path(__file__).resolve().parents[2] / "checkpoints" / "baseline")
+    config = dataclasses.replace(evaluation_env_config(2, 0, policy.groups, randomize=True), episode_length_steps=80)
+
+    def mean_speed(along):
+        env = CassieEnv(config, auto_reset=False)
+        results = run_episodes(policy, env, along=along)
+        return results.mean_speed, env
+
+    default, env = mean_speed(None)
+    v_x, _ = mean_speed((1.0, 0.0, 0.0))
+    v_y, _ = mean_speed((0.0, 1.0, 0.0))
+    yaw_rate, _ = mean_speed((0.0, 0.0, 1.0))
+    mixed, _ = mean_speed((0.6, -0.8, 2.0))
+    np.testing.assert_array_equal(default, v_x)  # the default is world-frame forward speed
+    # same seed, same physics: the projection is linear in its weights
+    np.testing.assert_allclose(mixed, 0.6 * v_x - 0.8 * v_y + 2.0 * yaw_rate, rtol=1e-5, atol=1e-6)
+    # the mean forward speed times the duration is the forward displacement from the spawn point
+    duration_s = 80 * env.policy_dt_s
+    np.testing.assert_allclose(v_x * duration_s, env.state.base_pos[:, 0].cpu().numpy(), atol=0.05)
+    assert np.all(v_x > 0.3)  # it walks forward, so the check above is not trivially 0 = 0
+    with pytest.raises(ValueError, match="along must be 3 finite numbers"):
+        run_episodes(policy, CassieEnv(config, auto_reset=False), along=(1.0, float("nan"), 0.0))
+
+
+def test_walk_check_runs_every_direction_on_the_same_episodes():
+    import pytest
+
+    from perceptive_biped.evaluation.episodes import WALK_CHECK_COMMANDS, flat_walk_check
+
+    shipped = Path(__file__).resolve().parents[2] / "checkpoints" / "flat_teacher"
+    with pytest.raises(ValueError, match=r"unknown walk-check direction 'up'.*backward"):
+        flat_walk_check(shipped, episodes=2, direction="up")
+    every = flat_walk_check(shipped, episodes=2, direction="all")
+    assert list(every["directions"]) == list(WALK_CHECK_COMMANDS)
+    for name, result in every["directions"].items():
+        assert result["command"] == list(WALK_CHECK_COMMANDS[name]) and result["episodes"] == 2
+        assert 0 <= result["walking_fraction"] <= result["success_rate"]  # walking needs no fall
+    alone = flat_walk_check(shipped, episodes=2, direction="backward")
+    assert alone == {**{k: every[k] for k in ("checkpoint", "env_steps_trained", "min_speed_m_s")}, **every["directions"]["backward"]}

@@ -6,7 +6,9 @@ randomisation, deterministic actions and a fresh recurrent state. Metrics per ep
 
 * ``success`` — no fall in the episode (the paper's definition);
 * ``pass`` — success and the pelvis ended beyond ``far_edge_x_m`` (when an obstacle is given);
-* ``mean_speed`` — mean world-frame forward velocity v_x [m/s] while alive;
+* ``mean_speed`` — mean world-frame forward velocity v_x [m/s] while alive (or, with ``along``, the
+  mean velocity along a given direction: world-frame (v_x, v_y) [m/s] and the pelvis yaw rate ω_z
+  [rad/s] projected on it);
 * ``mean_abs_torque`` — mean |τ| over the 10 motors and the steps alive [N·m].
 
 Aggregates are means with standard errors of the mean.
@@ -33,6 +35,17 @@ from perceptive_biped.terrain.curriculum import TerrainConfig
 FORWARD_ONLY = CommandConfig(
     zero=0.0, turn_in_place=0.0, forward=1.0, backward=0.0, left=0.0, right=0.0, random_heading=0.0, resample_during_episode=False
 )
+
+WALK_CHECK_COMMANDS = {
+    "forward": (1.0, 0.0, 0.0),
+    "backward": (-1.0, 0.0, 0.0),
+    "left": (0.0, 1.0, 0.0),
+    "right": (0.0, -1.0, 0.0),
+    "turn_left": (0.0, 0.0, 1.0),
+    "turn_right": (0.0, 0.0, -1.0),
+}
+"""The walk check's constant commands (v_x [m/s], v_y [m/s], ω_z [rad/s]): the command mix's walking
+and turning cases at its unit speed and yaw rate (``CommandConfig`` defaults)."""
 
 
 @dataclasses.dataclass
@@ -102,13 +115,16 @@ def run_episodes(
     far_edge_x_m: float | None = None,
     command_profile: np.ndarray | None = None,
     record: bool = False,
+    along: tuple[float, float, float] | None = None,
 ) -> EpisodeResults:
     """Run one episode in every env of ``env`` with ``policy`` (an :class:`EvalPolicy`).
 
     ``heights_m`` is one field (rows, cols) for every env or one per env (N, rows, cols); None keeps
     the fields. ``command_profile`` (T, 3) sets every env's command at each step. With ``record``,
     the result carries ``trace``: commanded and actual (heading-frame v_x, v_y [m/s], ω_z [rad/s])
-    velocities per step, (T, N, 3) each, and the alive mask (T, N).
+    velocities per step, (T, N, 3) each, and the alive mask (T, N). ``along`` (a, b, w) makes
+    ``mean_speed`` the mean of a·v_x + b·v_y [m/s] + w·ω_z [rad/s], world-frame v_x, v_y and the
+    pelvis yaw rate ω_z (default (1, 0, 0): forward velocity v_x).
     """
     n = env.num_envs
     if heights_m is not None:
@@ -124,6 +140,9 @@ def run_episodes(
     torque_sum = torch.zeros(n, device=device)
     steps = torch.zeros(n, device=device)
     trace = {"commanded": [], "actual": [], "alive": []}
+    projection = torch.as_tensor((1.0, 0.0, 0.0) if along is None else along, dtype=torch.float32, device=device)
+    if projection.shape != (3,) or not torch.isfinite(projection).all():
+        raise ValueError(f"along must be 3 finite numbers (v_x, v_y, ω_z weights), got {along!r}")
     for t in range(env.max_episode_length):
         if command_profile is not None:
             env.commands[:] = torch.as_tensor(command_profile[t], dtype=torch.float32, device=device)
@@ -138,7 +157,8 @@ def run_episodes(
             trace["commanded"].append(commanded.cpu().numpy())
             trace["actual"].append(actual.cpu().numpy())
             trace["alive"].append(alive.cpu().numpy().copy())
-        speed_sum += torch.where(alive, env.state.base_lin_vel_world[:, 0], 0.0)
+        world_velocity = torch.cat([env.state.base_lin_vel_world[:, :2], env.state.base_ang_vel[:, 2:3]], dim=-1)
+        speed_sum += torch.where(alive, world_velocity @ projection, 0.0)
         torque_sum += torch.where(alive, env.state.torque.abs().mean(-1), 0.0)
         steps += alive.float()
         failed |= alive & extras["terminated"]
@@ -160,24 +180,37 @@ def run_episodes(
     return results
 
 
-def flat_walk_check(checkpoint: Path, episodes: int = 50, seed: int = 0, min_speed_m_s: float = 0.7) -> dict:
-    """The learning proof: 1 m/s forward on flat ground, exactly ``episodes`` episodes at 2 kHz.
+def flat_walk_check(
+    checkpoint: Path, episodes: int = 50, seed: int = 0, min_speed_m_s: float = 0.7, direction: str = "forward"
+) -> dict:
+    """The learning proof: a constant unit command on flat ground, exactly ``episodes`` episodes at 2 kHz.
 
-    Episodes differ by their domain randomisation (masses, damping, friction drawn from ``seed``).
-    An episode counts as walking when it does not fall and averages ≥ ``min_speed_m_s`` forward.
+    ``direction`` names the command (``WALK_CHECK_COMMANDS``: forward, backward, left, right at
+    1 m/s, turn_left, turn_right at 1 rad/s) or is ``all``, which runs each and returns
+    ``{"directions": {name: result}}``. Episodes differ by their domain randomisation (masses,
+    damping, friction drawn from ``seed``; every direction gets the same draws). An episode counts
+    as walking when it does not fall and its mean velocity along the command (``mean_speed``:
+    world-frame m/s, the robot starting to face world +x, or rad/s of yaw for the turns) is
+    ≥ ``min_speed_m_s``.
     """
     from perceptive_biped.evaluation.policies import load_eval_policy
     from perceptive_biped.training.checkpoint import load_checkpoint
 
+    if direction != "all" and direction not in WALK_CHECK_COMMANDS:
+        raise ValueError(f"unknown walk-check direction {direction!r}; allowed: {(*WALK_CHECK_COMMANDS, 'all')}")
     policy = load_eval_policy(checkpoint)
-    env = CassieEnv(evaluation_env_config(episodes, seed, policy.groups, randomize=True), auto_reset=False)
-    results = run_episodes(policy, env)
     config = load_checkpoint(Path(checkpoint))["config"]
-    walking = results.success & (results.mean_speed >= min_speed_m_s)
-    return {
-        "checkpoint": str(checkpoint),
-        "env_steps_trained": config.get("env_steps"),
-        "walking_fraction": float(walking.mean()),
-        "min_speed_m_s": min_speed_m_s,
-        **results.summary(),
-    }
+
+    def check(name: str) -> dict:
+        # a fresh env per direction: every direction sees the same seeded randomisation draws
+        env = CassieEnv(evaluation_env_config(episodes, seed, policy.groups, randomize=True), auto_reset=False)
+        command = WALK_CHECK_COMMANDS[name]
+        profile = np.tile(command, (env.max_episode_length, 1))
+        results = run_episodes(policy, env, command_profile=profile, along=command)
+        walking = results.success & (results.mean_speed >= min_speed_m_s)
+        return {"direction": name, "command": list(command), "walking_fraction": float(walking.mean()), **results.summary()}
+
+    head = {"checkpoint": str(checkpoint), "env_steps_trained": config.get("env_steps"), "min_speed_m_s": min_speed_m_s}
+    if direction == "all":
+        return {**head, "directions": {name: check(name) for name in WALK_CHECK_COMMANDS}}
+    return {**head, **check(direction)}
