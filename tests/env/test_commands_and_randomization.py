@@ -40,11 +40,49 @@ def test_walking_commands_are_unit_speed_and_yaw_rates_in_the_set():
     assert set(commands[:, 2]) <= {-1.0, 0.0, 1.0}
 
 
+def test_a_speed_range_draws_uniform_walking_speeds_and_keeps_directions_and_cases():
+    config = CommandConfig(min_speed_m_s=0.2, speed_m_s=0.8)
+    count = 40_000
+    commands = sample_commands(np.random.default_rng(2), count, config)
+    speed = np.linalg.norm(commands[:, :2], axis=1)
+    walking = speed > 0
+    # every case but standing and turning in place walks (1 − 0.15 − 0.05 of the draws)
+    assert abs(walking.mean() - 0.80) < 5 * np.sqrt(0.8 * 0.2 / count)
+    moving = speed[walking]
+    assert moving.min() >= 0.2 and moving.max() <= 0.8
+    # uniform on [0.2, 0.8]: mean 0.5, variance 0.6² / 12, and each decile holds a tenth
+    assert abs(moving.mean() - 0.5) < 5 * 0.6 / np.sqrt(12 * len(moving))
+    assert abs(moving.var() - 0.6**2 / 12) < 0.002
+    counts, _ = np.histogram(moving, bins=10, range=(0.2, 0.8))
+    assert np.all(np.abs(counts / len(moving) - 0.1) < 0.01)
+    # the direction cases are those of unit commands: backward is (−s, 0, 0) with its own speed s
+    unit = commands.copy()
+    unit[walking, :2] /= speed[walking, None]
+    unit[np.abs(unit) < 1e-9] = 0.0
+    labels = classify(np.round(unit, 12))
+    assert abs(np.mean(labels == "backward") - 0.14) < 5 * np.sqrt(0.14 * 0.86 / count)
+    assert set(commands[:, 2]) <= {-1.0, 0.0, 1.0}
+
+
+def test_a_range_at_the_full_speed_gives_the_paper_commands_and_draws_its_speeds_last():
+    rng = np.random.default_rng(3)
+    paper = sample_commands(rng, 100, CommandConfig())
+    after_paper = rng.random()
+    rng = np.random.default_rng(3)
+    ranged = sample_commands(rng, 100, CommandConfig(min_speed_m_s=1.0))
+    np.testing.assert_allclose(ranged, paper, atol=1e-12)  # cases and headings come from the same draws
+    assert rng.random() != after_paper  # the speeds are drawn after them, so the paper's stream is untouched
+
+
 def test_command_config_validation():
     with pytest.raises(ValueError, match="sum to 1"):
         CommandConfig(zero=0.5)
     with pytest.raises(ValueError, match="forward"):
         CommandConfig(forward=-0.1, zero=0.71)
+    with pytest.raises(ValueError, match=r"min_speed_m_s must lie in \[0.01, 1.0\], got 1.5"):
+        CommandConfig(min_speed_m_s=1.5)
+    with pytest.raises(ValueError, match="min_speed_m_s"):
+        CommandConfig(min_speed_m_s=float("nan"))
 
 
 def test_randomised_parameters_stay_in_range_with_inertia_scaled_like_mass():

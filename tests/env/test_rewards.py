@@ -84,6 +84,21 @@ def test_angular_velocity_cases():
 def test_orthogonal_velocity_is_the_proper_projection():
     value = term("lin_ort_vel", command=[[1.0, 0.0, 0.0]], base_lin_vel=[[0.7, -0.3, 0.0]])
     assert value == pytest.approx(math.exp(-5 * 0.3), rel=1e-6)
+    # a slower command: the orthogonal part of v does not depend on the commanded speed
+    slow = term("lin_ort_vel", command=[[0.0, -0.3, 0.0]], base_lin_vel=[[0.2, -0.5, 0.0]])
+    assert slow == pytest.approx(math.exp(-5 * 0.2), rel=1e-6)
+
+
+def test_velocity_rewards_measure_a_slow_command_as_a_fraction_of_its_speed():
+    # 0.15 m/s backward under a 0.3 m/s backward command is half the commanded speed
+    assert term("lin_vel", command=[[-0.3, 0.0, 0.0]], base_lin_vel=[[-0.15, 0.1, 0.0]]) == pytest.approx(
+        math.exp(-2 * 0.5**2), rel=1e-6
+    )
+    assert term("lin_vel", command=[[-0.3, 0.0, 0.0]], base_lin_vel=[[-0.31, 0.0, 0.0]]) == 1.0
+    # walking forward at 0.3 m/s against it is −1 commanded speeds: exp(−2·2²)
+    assert term("lin_vel", command=[[-0.3, 0.0, 0.0]], base_lin_vel=[[0.3, 0.0, 0.0]]) == pytest.approx(
+        math.exp(-8.0), rel=1e-5
+    )
 
 
 def test_foot_orientation_uses_absolute_tilt_and_the_curriculum_blend():

@@ -12,7 +12,8 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
 
     Cases (``CommandConfig.CASES``): standing still; turning in place at ±ω; walking forward,
     backward, left or right at the commanded speed; and walking in a uniformly random direction
-    with a yaw rate of −ω, 0 or +ω. Walking commands are unit-speed in xy (times ``speed_m_s``).
+    with a yaw rate of −ω, 0 or +ω. Walking commands are unit-speed in xy (times ``speed_m_s``),
+    or, with ``min_speed_m_s`` set, each at a speed drawn uniformly from [min_speed_m_s, speed_m_s].
     """
     case = rng.choice(len(config.CASES), size=count, p=np.asarray(config.probabilities))
     heading = np.zeros(count)
@@ -28,6 +29,9 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     yaw_rate[random] = rng.choice([-1.0, 0.0, 1.0], size=int(random.sum()))
     walking |= random
     speed = np.where(walking, config.speed_m_s, 0.0)
+    if config.min_speed_m_s is not None:
+        # drawn only when set, so the paper's distribution keeps its random stream (same seed, same rollout)
+        speed = np.where(walking, rng.uniform(config.min_speed_m_s, config.speed_m_s, size=count), 0.0)
     commands = np.stack(
         [speed * np.cos(heading), speed * np.sin(heading), yaw_rate * config.yaw_rate_rad_s], axis=-1
     )

@@ -47,6 +47,11 @@ class CommandConfig:
     speed_m_s: float = 1.0
     yaw_rate_rad_s: float = 1.0
     resample_during_episode: bool = True
+    min_speed_m_s: float | None = None
+    """None (the paper): every walking command at ``speed_m_s``. Else each walking command's speed
+    is drawn uniformly from [min_speed_m_s, speed_m_s] [m/s], so slow commands (slow backward walking
+    first) give a policy that only walks forward a reachable target; the velocity rewards measure the
+    velocity as a fraction of the commanded speed."""
 
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
@@ -58,6 +63,8 @@ class CommandConfig:
             raise ValueError(f"CommandConfig probabilities must sum to 1, got {total:.6f}")
         _check_range("CommandConfig", "speed_m_s", self.speed_m_s, 0.0, 5.0)
         _check_range("CommandConfig", "yaw_rate_rad_s", self.yaw_rate_rad_s, 0.0, 5.0)
+        if self.min_speed_m_s is not None:
+            _check_range("CommandConfig", "min_speed_m_s", self.min_speed_m_s, 0.01, self.speed_m_s)
 
     @property
     def probabilities(self) -> tuple[float, ...]:

@@ -90,16 +90,23 @@ def single_foot(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
 
 
 def _along_command(x: RewardInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Planar command c_xy (N, 2) [m/s], pelvis velocity v_xy (N, 2) [m/s] and c·v (N,) [m²/s²]."""
+    """Planar command c_xy (N, 2) [m/s], pelvis velocity v_xy (N, 2) [m/s] and f = c·v / ‖c‖² (N,),
+    the velocity along the command as a fraction of the commanded speed (0 at zero command).
+
+    For the paper's unit-speed commands f is c·v; the division lets slower commands
+    (``CommandConfig.min_speed_m_s``) ask for their own speed.
+    """
     command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
-    return command, velocity, (command * velocity).sum(-1)
+    speed_sq = (command**2).sum(-1)
+    return command, velocity, (command * velocity).sum(-1) / torch.clamp(speed_sq, min=1e-12)
 
 
 def lin_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
-    """Velocity along the command: exp(−2.5‖v‖²) at zero command, 1 at or beyond it, else exp(−2(c·v − 1)²)."""
-    command, velocity, along = _along_command(x)
+    """Velocity along the command: exp(−2.5‖v‖²) at zero command, 1 at or beyond it, else
+    exp(−2(f − 1)²) with f = c·v / ‖c‖² (c·v for the paper's unit commands)."""
+    command, velocity, fraction = _along_command(x)
     standing = torch.exp(-2.5 * (velocity**2).sum(-1))
-    moving = torch.where(along >= 1.0, torch.ones_like(along), torch.exp(-2.0 * (along - 1.0) ** 2))
+    moving = torch.where(fraction >= 1.0, torch.ones_like(fraction), torch.exp(-2.0 * (fraction - 1.0) ** 2))
     return torch.where((command**2).sum(-1) == 0, standing, moving)
 
 
@@ -113,9 +120,9 @@ def ang_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
 
 
 def lin_ort_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
-    """exp(−5‖v − (c·v)c‖): penalises velocity orthogonal to the commanded direction."""
-    command, velocity, along = _along_command(x)
-    return torch.exp(-5.0 * torch.linalg.vector_norm(velocity - along[:, None] * command, dim=-1))
+    """exp(−5‖v − (c·v / ‖c‖²)c‖) [v in m/s]: penalises velocity orthogonal to the commanded direction."""
+    command, velocity, fraction = _along_command(x)
+    return torch.exp(-5.0 * torch.linalg.vector_norm(velocity - fraction[:, None] * command, dim=-1))
 
 
 def foot_orient(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -169,10 +176,9 @@ def lin_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     The velocity along the command as a fraction of the commanded speed: −1 walking at that speed
     the opposite way, 1 at or beyond it. Linear in between, unlike ``lin_vel`` and ``lin_vel_mse``.
     """
-    command, _, along = _along_command(x)
-    speed_sq = (command**2).sum(-1)
-    fraction = along / torch.clamp(speed_sq, min=1e-12)
-    return torch.where(speed_sq == 0, torch.zeros_like(fraction), torch.clamp(fraction, -1.0, 1.0))
+    command, _, fraction = _along_command(x)
+    standing = (command**2).sum(-1) == 0
+    return torch.where(standing, torch.zeros_like(fraction), torch.clamp(fraction, -1.0, 1.0))
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {
