@@ -49,9 +49,9 @@ class CommandConfig:
     resample_during_episode: bool = True
     min_speed_m_s: float | None = None
     """None (the paper): every walking command at ``speed_m_s``. Else each walking command's speed
-    is drawn uniformly from [min_speed_m_s, speed_m_s] [m/s], so slow commands (slow backward walking
-    first) give a policy that only walks forward a reachable target; the velocity rewards measure the
-    velocity as a fraction of the commanded speed."""
+    is drawn uniformly from [min_speed_m_s, speed_m_s] [m/s]. Slow commands give a policy that so far
+    walks only forward a reachable first target (slow backward walking); the velocity rewards measure
+    the velocity as a fraction of the commanded speed."""
 
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
