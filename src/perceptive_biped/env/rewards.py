@@ -89,25 +89,26 @@ def single_foot(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     return ((x.foot_force > cfg.contact_threshold_n).sum(-1) == 1).to(x.roll.dtype)
 
 
-def _along_command(x: RewardInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Planar command c_xy (N, 2) [m/s], pelvis velocity v_xy (N, 2) [m/s] and f = c·v / ‖c‖² (N,),
-    the velocity along the command as a fraction of the commanded speed (0 at zero command).
+def _along_command(x: RewardInputs) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Planar command c_xy (N, 2) [m/s], pelvis velocity v_xy (N, 2) [m/s], f = c·v / ‖c‖² (N,), the
+    velocity along the command as a fraction of the commanded speed (0 at zero command), and whether
+    the command is to stand (N,) (c_xy = 0).
 
     For the paper's unit-speed commands f is c·v; the division lets slower commands
     (``CommandConfig.min_speed_m_s``) ask for their own speed.
     """
     command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
     speed_sq = (command**2).sum(-1)
-    return command, velocity, (command * velocity).sum(-1) / torch.clamp(speed_sq, min=1e-12)
+    return command, velocity, (command * velocity).sum(-1) / torch.clamp(speed_sq, min=1e-12), speed_sq == 0
 
 
 def lin_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """Velocity along the command: exp(−2.5‖v‖²) at zero command, 1 at or beyond it, else
     exp(−2(f − 1)²) with f = c·v / ‖c‖² (c·v for the paper's unit commands)."""
-    command, velocity, fraction = _along_command(x)
-    standing = torch.exp(-2.5 * (velocity**2).sum(-1))
+    _, velocity, fraction, standing = _along_command(x)
+    still = torch.exp(-2.5 * (velocity**2).sum(-1))
     moving = torch.where(fraction >= 1.0, torch.ones_like(fraction), torch.exp(-2.0 * (fraction - 1.0) ** 2))
-    return torch.where((command**2).sum(-1) == 0, standing, moving)
+    return torch.where(standing, still, moving)
 
 
 def ang_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -121,7 +122,7 @@ def ang_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
 
 def lin_ort_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """exp(−5‖v − (c·v / ‖c‖²)c‖) [v in m/s]: penalises velocity orthogonal to the commanded direction."""
-    command, velocity, fraction = _along_command(x)
+    command, velocity, fraction, _ = _along_command(x)
     return torch.exp(-5.0 * torch.linalg.vector_norm(velocity - fraction[:, None] * command, dim=-1))
 
 
@@ -176,8 +177,7 @@ def lin_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     The velocity along the command as a fraction of the commanded speed: −1 walking at that speed
     the opposite way, 1 at or beyond it. Linear in between, unlike ``lin_vel`` and ``lin_vel_mse``.
     """
-    command, _, fraction = _along_command(x)
-    standing = (command**2).sum(-1) == 0
+    _, _, fraction, standing = _along_command(x)
     return torch.where(standing, torch.zeros_like(fraction), torch.clamp(fraction, -1.0, 1.0))
 
 
