@@ -482,19 +482,22 @@ def run_release(args: ReleaseArgs) -> Path:
 
 @dataclasses.dataclass
 class WalkCheckArgs:
-    """Flat-ground walking check: a constant command (1 m/s forward unless --direction says otherwise),
-    exactly N seeded, domain-randomised episodes at 2 kHz."""
+    """Flat-ground walking check: a constant command (1 m/s forward unless --direction and --speed say
+    otherwise), exactly N seeded, domain-randomised episodes at 2 kHz."""
 
     policy: Path
     """Policy checkpoint directory."""
     direction: Literal["forward", "backward", "left", "right", "turn_left", "turn_right", "all"] = "forward"
-    """Command: walk at 1 m/s forward, backward, left or right, turn in place at ±1 rad/s, or ``all`` of them."""
+    """Command: walk forward, backward, left or right, turn in place left or right, or ``all`` of them."""
+    speed: float = 1.0
+    """Command magnitude: walking speed [m/s], or yaw rate [rad/s] for the turns."""
     episodes: int = 50
     """Episodes (one per env, run in parallel)."""
     seed: int = 0
     """Env seed."""
-    min_speed: float = 0.7
-    """Velocity along the command [m/s, rad/s for turns] an episode must average, without falling, to count as walking."""
+    min_speed: float | None = None
+    """Velocity along the command [m/s, rad/s for turns] an episode must average, without falling, to
+    count as walking (default 0.7 × --speed)."""
     json_out: Path | None = None
     """Also write the result here."""
 
@@ -503,7 +506,14 @@ def run_walk_check(args: WalkCheckArgs) -> dict:
     """Run the check and print JSON."""
     from perceptive_biped.evaluation.episodes import flat_walk_check
 
-    result = flat_walk_check(args.policy, episodes=args.episodes, seed=args.seed, min_speed_m_s=args.min_speed, direction=args.direction)
+    result = flat_walk_check(
+        args.policy,
+        episodes=args.episodes,
+        seed=args.seed,
+        min_speed_m_s=args.min_speed,
+        direction=args.direction,
+        speed=args.speed,
+    )
     text = json.dumps(result, indent=2)
     print(text)
     if args.json_out is not None:

@@ -74,6 +74,26 @@ def test_a_range_at_the_full_speed_gives_the_paper_commands_and_draws_its_speeds
     assert rng.random() != after_paper  # the speeds are drawn after them, so the paper's stream is untouched
 
 
+def test_a_backward_cap_slows_only_the_faster_backward_commands_and_keeps_their_directions():
+    rng = np.random.default_rng(4)
+    free = sample_commands(rng, 20_000, CommandConfig(min_speed_m_s=0.3))
+    after_free = rng.random()
+    rng = np.random.default_rng(4)
+    capped = sample_commands(rng, 20_000, CommandConfig(min_speed_m_s=0.3, max_backward_speed_m_s=0.5))
+    assert rng.random() == after_free  # the cap draws nothing: the random stream is untouched
+    fast_backward = free[:, 0] < -0.5
+    # the backward case 0.14 × 5/7 (its speeds in [0.3, 1] above 0.5) plus random headings 0.1 × 0.177
+    # (P[s cos θ < −0.5] for s ~ U[0.3, 1], θ ~ U[0, 2π)): 0.1177
+    assert abs(fast_backward.mean() - 0.1177) < 5 * np.sqrt(0.1177 * 0.8823 / 20_000)
+    np.testing.assert_array_equal(capped[~fast_backward], free[~fast_backward])
+    np.testing.assert_allclose(capped[fast_backward, 0], -0.5)
+    heading_free = np.arctan2(free[fast_backward, 1], free[fast_backward, 0])
+    heading_capped = np.arctan2(capped[fast_backward, 1], capped[fast_backward, 0])
+    np.testing.assert_allclose(heading_capped, heading_free, atol=1e-12)
+    np.testing.assert_array_equal(capped[:, 2], free[:, 2])  # yaw rates untouched
+    assert np.any(capped[fast_backward, 1] != 0)  # random headings carry a scaled lateral part
+
+
 def test_command_config_validation():
     with pytest.raises(ValueError, match="sum to 1"):
         CommandConfig(zero=0.5)
@@ -83,6 +103,10 @@ def test_command_config_validation():
         CommandConfig(min_speed_m_s=1.5)
     with pytest.raises(ValueError, match="min_speed_m_s"):
         CommandConfig(min_speed_m_s=float("nan"))
+    with pytest.raises(ValueError, match=r"max_backward_speed_m_s must lie in \[0.01, 1.0\], got 1.5"):
+        CommandConfig(max_backward_speed_m_s=1.5)
+    with pytest.raises(ValueError, match="max_backward_speed_m_s"):
+        CommandConfig(max_backward_speed_m_s=0.0)
 
 
 def test_randomised_parameters_stay_in_range_with_inertia_scaled_like_mass():

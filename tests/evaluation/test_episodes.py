@@ -110,3 +110,9 @@ def test_walk_check_runs_every_direction_on_the_same_episodes():
         assert 0 <= result["walking_fraction"] <= result["success_rate"]  # walking needs no fall
     alone = flat_walk_check(shipped, episodes=2, direction="backward")
     assert alone == {**{k: every[k] for k in ("checkpoint", "env_steps_trained", "min_speed_m_s")}, **every["directions"]["backward"]}
+    assert every["min_speed_m_s"] == 0.7
+    slow = flat_walk_check(shipped, episodes=2, direction="backward", speed=0.5)
+    assert slow["command"] == [-0.5, 0.0, 0.0] and slow["min_speed_m_s"] == pytest.approx(0.35)
+    assert slow["mean_speed"] != alone["mean_speed"]  # the slower command reached the policy
+    with pytest.raises(ValueError, match=r"speed must lie in \(0, 5\].*got -1.0"):
+        flat_walk_check(shipped, episodes=2, direction="backward", speed=-1.0)

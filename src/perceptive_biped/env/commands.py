@@ -14,6 +14,8 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     backward, left or right at the commanded speed; and walking in a uniformly random direction
     with a yaw rate of −ω, 0 or +ω. Walking commands are unit-speed in xy (times ``speed_m_s``),
     or, with ``min_speed_m_s`` set, each at a speed drawn uniformly from [min_speed_m_s, speed_m_s].
+    With ``max_backward_speed_m_s`` set, a command with v_x below −max_backward_speed_m_s has its
+    (v_x, v_y) scaled so that v_x = −max_backward_speed_m_s (its direction kept).
     """
     case = rng.choice(len(config.CASES), size=count, p=np.asarray(config.probabilities))
     heading = np.zeros(count)
@@ -35,6 +37,10 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     commands = np.stack(
         [speed * np.cos(heading), speed * np.sin(heading), yaw_rate * config.yaw_rate_rad_s], axis=-1
     )
+    if config.max_backward_speed_m_s is not None:
+        # a deterministic rescale, not a draw: the random stream stays the paper's
+        backward_speed = np.maximum(-commands[:, 0], config.max_backward_speed_m_s)
+        commands[:, :2] *= (config.max_backward_speed_m_s / backward_speed)[:, None]
     # cos(π/2) is 6e-17, not 0: snap so "zero lateral command" is exactly zero
     commands[np.abs(commands) < 1e-12] = 0.0
     return commands

@@ -52,6 +52,11 @@ class CommandConfig:
     is drawn uniformly from [min_speed_m_s, speed_m_s] [m/s]. Slow commands give a policy that so far
     walks only forward a reachable first target (slow backward walking); the velocity rewards measure
     the velocity as a fraction of the commanded speed."""
+    max_backward_speed_m_s: float | None = None
+    """None (the paper): backward commands as fast as the others. Else every walking command whose
+    backward speed −v_x exceeds this [m/s] is scaled down, direction kept, to −v_x = this: the
+    backward case and the backward half of the random headings. Flat-ground policies that walk
+    forward at 0.9 m/s have so far fallen within 2 s under every 1 m/s backward command."""
 
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
@@ -65,6 +70,8 @@ class CommandConfig:
         _check_range("CommandConfig", "yaw_rate_rad_s", self.yaw_rate_rad_s, 0.0, 5.0)
         if self.min_speed_m_s is not None:
             _check_range("CommandConfig", "min_speed_m_s", self.min_speed_m_s, 0.01, self.speed_m_s)
+        if self.max_backward_speed_m_s is not None:
+            _check_range("CommandConfig", "max_backward_speed_m_s", self.max_backward_speed_m_s, 0.01, self.speed_m_s)
 
     @property
     def probabilities(self) -> tuple[float, ...]:

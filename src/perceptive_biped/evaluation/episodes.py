@@ -17,6 +17,7 @@ Aggregates are means with standard errors of the mean.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -181,32 +182,42 @@ def run_episodes(
 
 
 def flat_walk_check(
-    checkpoint: Path, episodes: int = 50, seed: int = 0, min_speed_m_s: float = 0.7, direction: str = "forward"
+    checkpoint: Path,
+    episodes: int = 50,
+    seed: int = 0,
+    min_speed_m_s: float | None = None,
+    direction: str = "forward",
+    speed: float = 1.0,
 ) -> dict:
-    """The learning proof: a constant unit command on flat ground, exactly ``episodes`` episodes at 2 kHz.
+    """The learning proof: a constant command on flat ground, exactly ``episodes`` episodes at 2 kHz.
 
     ``direction`` names the command (``WALK_CHECK_COMMANDS``: forward, backward, left, right at
-    1 m/s, turn_left, turn_right at 1 rad/s) or is ``all``, which runs each and returns
-    ``{"directions": {name: result}}``. Episodes differ by their domain randomisation (masses,
-    damping, friction drawn from ``seed``; every direction gets the same draws). An episode counts
-    as walking when it does not fall and its mean velocity along the command (``mean_speed``:
-    world-frame m/s, the robot starting to face world +x, or rad/s of yaw for the turns) is
-    ≥ ``min_speed_m_s``.
+    ``speed`` m/s, turn_left, turn_right at ``speed`` rad/s) or is ``all``, which runs each and
+    returns ``{"directions": {name: result}}``. Episodes differ by their domain randomisation
+    (masses, damping, friction drawn from ``seed``; every direction gets the same draws). An episode
+    counts as walking when it does not fall and its mean velocity along the unit command
+    (``mean_speed``: world-frame m/s, the robot starting to face world +x, or rad/s of yaw for the
+    turns) is ≥ ``min_speed_m_s`` (None: 0.7 × ``speed``).
     """
     from perceptive_biped.evaluation.policies import load_eval_policy
     from perceptive_biped.training.checkpoint import load_checkpoint
 
     if direction != "all" and direction not in WALK_CHECK_COMMANDS:
         raise ValueError(f"unknown walk-check direction {direction!r}; allowed: {(*WALK_CHECK_COMMANDS, 'all')}")
+    if not (math.isfinite(speed) and 0.0 < speed <= 5.0):
+        raise ValueError(f"walk-check speed must lie in (0, 5] m/s or rad/s, got {speed!r}")
+    if min_speed_m_s is None:
+        min_speed_m_s = 0.7 * speed
     policy = load_eval_policy(checkpoint)
     config = load_checkpoint(Path(checkpoint))["config"]
 
     def check(name: str) -> dict:
         # a fresh env per direction: every direction sees the same seeded randomisation draws
         env = CassieEnv(evaluation_env_config(episodes, seed, policy.groups, randomize=True), auto_reset=False)
-        command = WALK_CHECK_COMMANDS[name]
+        unit = WALK_CHECK_COMMANDS[name]
+        command = tuple(speed * component for component in unit)
         profile = np.tile(command, (env.max_episode_length, 1))
-        results = run_episodes(policy, env, command_profile=profile, along=command)
+        results = run_episodes(policy, env, command_profile=profile, along=unit)
         walking = results.success & (results.mean_speed >= min_speed_m_s)
         return {"direction": name, "command": list(command), "walking_fraction": float(walking.mean()), **results.summary()}
 
