@@ -500,6 +500,9 @@ class WalkCheckArgs:
     count as walking (default 0.7 × --speed)."""
     json_out: Path | None = None
     """Also write the result here."""
+    trace_dir: Path | None = None
+    """Also write per-step means over the standing episodes (velocity along the command, pelvis
+    height and pitch, feet relative to the pelvis) to DIR/walk_check_trace_<direction>.csv."""
 
 
 def run_walk_check(args: WalkCheckArgs) -> dict:
@@ -513,6 +516,7 @@ def run_walk_check(args: WalkCheckArgs) -> dict:
         min_speed_m_s=args.min_speed,
         direction=args.direction,
         speed=args.speed,
+        trace_dir=args.trace_dir,
     )
     text = json.dumps(result, indent=2)
     print(text)

@@ -116,3 +116,52 @@ def test_walk_check_runs_every_direction_on_the_same_episodes():
     assert slow["mean_speed"] != alone["mean_speed"]  # the slower command reached the policy
     with pytest.raises(ValueError, match=r"speed must lie in \(0, 5\].*got -1.0"):
         flat_walk_check(shipped, episodes=2, direction="backward", speed=-1.0)
+
+
+def test_trace_means_average_only_the_standing_episodes():
+    from perceptive_biped.evaluation.episodes import TRACE_COLUMNS, trace_means
+
+    alive = np.array([[True, True, True], [True, False, True], [False, False, False]])
+    height = np.array([[1.0, 0.8, 0.9], [0.7, 0.1, 0.5], [0.2, 0.2, 0.2]])
+    actual = np.zeros((3, 3, 3))
+    actual[..., 0] = [[1.0, 2.0, 3.0], [-1.0, 50.0, 0.0], [9.0, 9.0, 9.0]]
+    actual[..., 2] = 0.5
+    feet = np.zeros((3, 3, 2, 2))
+    feet[..., 0, 1], feet[..., 1, 1] = 0.1, -0.1
+    trace = {
+        "alive": alive,
+        "actual": actual,
+        "pelvis_height_m": height,
+        "pelvis_pitch_rad": np.full((3, 3), np.pi / 6),
+        "foot_offset_m": feet,
+    }
+    table = trace_means(trace, (1.0, 0.0, 2.0))
+    assert table.shape == (3, len(TRACE_COLUMNS))
+    column = dict(zip(TRACE_COLUMNS, table.T))
+    np.testing.assert_allclose(column["alive_fraction"], [1.0, 2 / 3, 0.0])
+    np.testing.assert_allclose(column["pelvis_height_m"][:2], [0.9, 0.6])  # the fallen episode's 0.1 is left out
+    np.testing.assert_allclose(column["velocity_along"][:2], [2.0 + 1.0, -0.5 + 1.0])  # v_x + 2·ω_z
+    np.testing.assert_allclose(column["pelvis_pitch_deg"][:2], 30.0)
+    np.testing.assert_allclose(column["left_foot_left_m"][:2], 0.1)
+    np.testing.assert_allclose(column["right_foot_left_m"][:2], -0.1)
+    assert np.all(np.isnan(table[2, 2:]))  # nobody standing: no mean
+
+
+def test_walk_check_writes_a_per_step_trace(tmp_path):
+    from perceptive_biped.evaluation.episodes import TRACE_COLUMNS, flat_walk_check
+
+    shipped = Path(__file__).resolve().parents[2] / "checkpoints" / "flat_teacher"
+    result = flat_walk_check(shipped, episodes=2, direction="forward", trace_dir=tmp_path)
+    path = tmp_path / "walk_check_trace_forward.csv"
+    assert path.read_text().splitlines()[0] == ",".join(TRACE_COLUMNS)
+    column = dict(zip(TRACE_COLUMNS, np.loadtxt(path, delimiter=",", skiprows=1).T))
+    assert len(column["step"]) == 300 and column["alive_fraction"][0] == 1.0
+    assert column["alive_fraction"][-1] == result["success_rate"]
+    standing = column["alive_fraction"] > 0
+    # heading-frame speed: these two episodes drift left at ≈ 0.2 rad/s, so their world-frame
+    # forward speed (the summary's) is lower, at most equal
+    assert np.mean(column["velocity_along"][standing]) > max(0.7, result["mean_speed"])
+    assert np.all((column["pelvis_height_m"][standing] > 0.4) & (column["pelvis_height_m"][standing] < 1.2))
+    # Cassie's left foot is on its left, the right on its right, and both stay under the pelvis
+    assert np.all(column["left_foot_left_m"][standing] > 0.03) and np.all(column["right_foot_left_m"][standing] < -0.03)
+    assert np.all(np.abs(column["left_foot_forward_m"][standing]) < 0.6)

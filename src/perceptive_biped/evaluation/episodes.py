@@ -25,7 +25,7 @@ import torch
 
 from perceptive_biped.env.cassie_env import CassieEnv
 from perceptive_biped.env.config import CommandConfig, DomainRandomizationConfig, EnvConfig
-from perceptive_biped.env.rotations import rotate_into_heading
+from perceptive_biped.env.rotations import roll_pitch_from_quat, rotate_into_heading
 from perceptive_biped.robot.cassie import CassieModelConfig, HeightFieldConfig
 
 EVALUATION_FIELD = HeightFieldConfig(half_extent_m=11.0)
@@ -123,7 +123,10 @@ def run_episodes(
     ``heights_m`` is one field (rows, cols) for every env or one per env (N, rows, cols); None keeps
     the fields. ``command_profile`` (T, 3) sets every env's command at each step. With ``record``,
     the result carries ``trace``: commanded and actual (heading-frame v_x, v_y [m/s], ω_z [rad/s])
-    velocities per step, (T, N, 3) each, and the alive mask (T, N). ``along`` (a, b, w) makes
+    velocities per step, (T, N, 3) each, the alive mask (T, N), the pelvis height above the terrain
+    ``pelvis_height_m`` and pitch ``pelvis_pitch_rad`` (positive nose down) (T, N), and
+    the feet's xy positions relative to the pelvis in the heading frame ``foot_offset_m`` (T, N, 2
+    feet, 2: forward, left) [m]. ``along`` (a, b, w) makes
     ``mean_speed`` the mean of a·v_x + b·v_y [m/s] + w·ω_z [rad/s], world-frame v_x, v_y and the
     pelvis yaw rate ω_z (default (1, 0, 0): forward velocity v_x).
     """
@@ -140,7 +143,7 @@ def run_episodes(
     speed_sum = torch.zeros(n, device=device)
     torque_sum = torch.zeros(n, device=device)
     steps = torch.zeros(n, device=device)
-    trace = {"commanded": [], "actual": [], "alive": []}
+    trace = {key: [] for key in ("commanded", "actual", "alive", "pelvis_height_m", "pelvis_pitch_rad", "foot_offset_m")}
     projection = torch.as_tensor((1.0, 0.0, 0.0) if along is None else along, dtype=torch.float32, device=device)
     if projection.shape != (3,) or not torch.isfinite(projection).all():
         raise ValueError(f"along must be 3 finite numbers (v_x, v_y, ω_z weights), got {along!r}")
@@ -158,6 +161,11 @@ def run_episodes(
             trace["commanded"].append(commanded.cpu().numpy())
             trace["actual"].append(actual.cpu().numpy())
             trace["alive"].append(alive.cpu().numpy().copy())
+            state = env.state
+            trace["pelvis_height_m"].append(state.pelvis_height.cpu().numpy().copy())
+            trace["pelvis_pitch_rad"].append(roll_pitch_from_quat(state.base_quat)[1].cpu().numpy())
+            offset = rotate_into_heading(state.foot_pos - state.base_pos[:, None], state.yaw[:, None])
+            trace["foot_offset_m"].append(offset[..., :2].cpu().numpy())
         world_velocity = torch.cat([env.state.base_lin_vel_world[:, :2], env.state.base_ang_vel[:, 2:3]], dim=-1)
         speed_sum += torch.where(alive, world_velocity @ projection, 0.0)
         torque_sum += torch.where(alive, env.state.torque.abs().mean(-1), 0.0)
@@ -181,6 +189,51 @@ def run_episodes(
     return results
 
 
+TRACE_COLUMNS = (
+    "step",
+    "alive_fraction",
+    "velocity_along",
+    "pelvis_height_m",
+    "pelvis_pitch_deg",
+    "left_foot_forward_m",
+    "right_foot_forward_m",
+    "left_foot_left_m",
+    "right_foot_left_m",
+)
+"""Columns of :func:`trace_means`: the policy step, the fraction of episodes not yet fallen, then
+means over those episodes: heading-frame velocity along the command [m/s, rad/s for turns], pelvis
+height [m] and pitch [deg, positive nose down], and each foot's position relative to the pelvis in
+the heading frame [m]."""
+
+
+def trace_means(trace: dict[str, np.ndarray], along: tuple[float, float, float]) -> np.ndarray:
+    """Per-step means over the episodes still standing of a ``run_episodes(record=True)`` trace.
+
+    Returns a (T, len(TRACE_COLUMNS)) array; the means are NaN at steps where every episode has
+    fallen. ``along`` weighs the heading-frame (v_x, v_y, ω_z) as in :func:`run_episodes`.
+    """
+    alive = trace["alive"]
+    count = alive.sum(axis=1)
+
+    def mean(values: np.ndarray) -> np.ndarray:
+        total = np.where(alive, values, 0.0).sum(axis=1)
+        return np.divide(total, count, out=np.full(len(count), np.nan), where=count > 0)
+
+    feet = trace["foot_offset_m"]
+    columns = [
+        np.arange(len(alive)),
+        count / alive.shape[1],
+        mean(trace["actual"] @ np.asarray(along, dtype=float)),
+        mean(trace["pelvis_height_m"]),
+        mean(np.degrees(trace["pelvis_pitch_rad"])),
+        mean(feet[:, :, 0, 0]),
+        mean(feet[:, :, 1, 0]),
+        mean(feet[:, :, 0, 1]),
+        mean(feet[:, :, 1, 1]),
+    ]
+    return np.stack(columns, axis=1)
+
+
 def flat_walk_check(
     checkpoint: Path,
     episodes: int = 50,
@@ -188,6 +241,7 @@ def flat_walk_check(
     min_speed_m_s: float | None = None,
     direction: str = "forward",
     speed: float = 1.0,
+    trace_dir: Path | None = None,
 ) -> dict:
     """The learning proof: a constant command on flat ground, exactly ``episodes`` episodes at 2 kHz.
 
@@ -197,7 +251,9 @@ def flat_walk_check(
     (masses, damping, friction drawn from ``seed``; every direction gets the same draws). An episode
     counts as walking when it does not fall and its mean velocity along the unit command
     (``mean_speed``: world-frame m/s, the robot starting to face world +x, or rad/s of yaw for the
-    turns) is ≥ ``min_speed_m_s`` (None: 0.7 × ``speed``).
+    turns) is ≥ ``min_speed_m_s`` (None: 0.7 × ``speed``). With ``trace_dir``, each direction also
+    writes ``trace_dir/walk_check_trace_<direction>.csv``: the per-step :func:`trace_means`
+    (``TRACE_COLUMNS``), to see how and when episodes fall.
     """
     from perceptive_biped.evaluation.policies import load_eval_policy
     from perceptive_biped.training.checkpoint import load_checkpoint
@@ -217,7 +273,17 @@ def flat_walk_check(
         unit = WALK_CHECK_COMMANDS[name]
         command = tuple(speed * component for component in unit)
         profile = np.tile(command, (env.max_episode_length, 1))
-        results = run_episodes(policy, env, command_profile=profile, along=unit)
+        results = run_episodes(policy, env, command_profile=profile, along=unit, record=trace_dir is not None)
+        if trace_dir is not None:
+            Path(trace_dir).mkdir(parents=True, exist_ok=True)
+            np.savetxt(
+                Path(trace_dir) / f"walk_check_trace_{name}.csv",
+                trace_means(results.trace, unit),
+                delimiter=",",
+                header=",".join(TRACE_COLUMNS),
+                comments="",
+                fmt="%.5g",
+            )
         walking = results.success & (results.mean_speed >= min_speed_m_s)
         return {"direction": name, "command": list(command), "walking_fraction": float(walking.mean()), **results.summary()}
 
