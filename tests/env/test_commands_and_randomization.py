@@ -94,6 +94,24 @@ def test_a_backward_cap_slows_only_the_faster_backward_commands_and_keeps_their_
     assert np.any(capped[fast_backward, 1] != 0)  # random headings carry a scaled lateral part
 
 
+def test_command_kinds_name_the_nearest_axis_of_the_walking_direction():
+    import torch
+
+    from perceptive_biped.env.commands import COMMAND_KINDS, command_kind
+
+    degrees = torch.tensor([0.0, 30.0, 44.0, 46.0, 100.0, 134.0, 170.0, -170.0, -100.0, -46.0])
+    walking = torch.stack((torch.cos(torch.deg2rad(degrees)), torch.sin(torch.deg2rad(degrees)), torch.zeros(10)), -1)
+    standing = torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+    kinds = [COMMAND_KINDS[i] for i in command_kind(torch.cat((0.4 * walking, standing))).tolist()]
+    assert kinds == ["forward"] * 3 + ["left"] * 3 + ["backward"] * 2 + ["right"] * 2 + ["still", "turn", "turn"]
+    # the sampled axis cases get their own kind (yaw rates do not change a walking command's kind)
+    commands = sample_commands(np.random.default_rng(5), 2000, CommandConfig())
+    labels = classify(commands)
+    got = np.array([COMMAND_KINDS[i] for i in command_kind(torch.as_tensor(commands)).tolist()])
+    for case, kind in (("zero", "still"), ("turn_in_place", "turn"), ("forward", "forward"), ("backward", "backward"), ("left", "left"), ("right", "right")):
+        assert np.all(got[labels == case] == kind), case
+
+
 def test_command_config_validation():
     with pytest.raises(ValueError, match="sum to 1"):
         CommandConfig(zero=0.5)

@@ -156,6 +156,14 @@ def test_falls_terminate_without_bootstrapping():
     assert extras["log"]["Episode/fall_fraction"] == 1.0
 
 
+def test_falls_are_logged_by_the_command_in_force():
+    env = small_env(num_envs=4, min_pelvis_height_m=2.0)  # every env falls on its first step
+    env.commands[:] = torch.tensor([[0.0, 0.0, 0.0], [-0.5, 0.1, 0.0], [-0.3, -0.2, 1.0], [0.0, 0.0, -1.0]])
+    _, _, _, extras = env.step(torch.zeros(4, 10))
+    by_command = {key: value for key, value in extras["log"].items() if key.startswith("Command/")}
+    assert by_command == {f"Command/fall_fraction_{kind}": 1.0 for kind in ("still", "backward", "turn")}
+
+
 def test_commands_are_redrawn_at_reset_and_once_mid_episode():
     env = small_env(num_envs=64, min_pelvis_height_m=0.0)
     first = env.commands.clone()

@@ -1,5 +1,6 @@
 """Trainer: checkpoints, exact resume, schedules, corrupted/mismatched checkpoints, gloo data parallelism."""
 
+import csv
 import dataclasses
 import json
 import os
@@ -263,6 +264,20 @@ def test_training_curves_are_plotted_from_progress_csv(tmp_path):
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
     with pytest.raises(FileNotFoundError, match="progress.csv"):
         plot_curves(tmp_path / "nothing")
+
+
+def test_progress_rows_break_falls_down_by_command(tmp_path):
+    config = tiny()
+    # standing at 1 m counts as a fall: every episode ends in one on its first step
+    config = dataclasses.replace(config, env=dataclasses.replace(config.env, min_pelvis_height_m=2.0))
+    trainer = Trainer(config, tmp_path, progress=False)
+    trainer.train(total_steps=trainer.steps_per_iteration)
+    with open(tmp_path / "progress.csv", newline="") as handle:
+        (row,) = list(csv.DictReader(handle))
+    by_command = {key: float(value) for key, value in row.items() if key.startswith("Command/fall_fraction_")}
+    assert len(by_command) == 6 and float(row["Episode/fall_fraction"]) == 1.0
+    logged = [value for value in by_command.values() if np.isfinite(value)]
+    assert len(logged) >= 2 and all(value == 1.0 for value in logged)  # 32 episodes under the full command mix
 
 
 def test_per_terrain_series_reads_the_columns_a_run_logged_later_as_nan_before():

@@ -28,7 +28,7 @@ import torch
 from tensordict import TensorDict
 
 from perceptive_biped.env import gait
-from perceptive_biped.env.commands import sample_commands
+from perceptive_biped.env.commands import COMMAND_KINDS, command_kind, sample_commands
 from perceptive_biped.env.config import EnvConfig
 from perceptive_biped.env.randomization import sample_parameters
 from perceptive_biped.env.rewards import RewardInputs, compute_rewards
@@ -440,6 +440,11 @@ class CassieEnv:
         }
         for name, sums in self.episode_term_sums.items():
             log[f"Episode_Reward/{name}"] = float((sums[done_ids] / lengths).mean())
+        # which command the robot falls under (the one in force when the episode ended)
+        kinds = command_kind(self.commands[done_ids])
+        fell = failed[done_ids].float()
+        for index in torch.unique(kinds).tolist():
+            log[f"Command/fall_fraction_{COMMAND_KINDS[index]}"] = float(fell[kinds == index].mean())
         if self.config.terrain.enabled:  # which terrain type makes the robot fall
             types = self.terrain_type[done_ids]
             fell = failed[done_ids].float()

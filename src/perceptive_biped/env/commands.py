@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from perceptive_biped.env.config import CommandConfig
+
+COMMAND_KINDS = ("still", "turn", "forward", "left", "backward", "right")
+"""What :func:`command_kind` calls a command: standing, turning in place, or walking mostly
+forward, left, backward or right (its xy direction within ±45° of that axis)."""
 
 
 def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig) -> np.ndarray:
@@ -44,3 +49,16 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     # cos(π/2) is 6e-17, not 0: snap so "zero lateral command" is exactly zero
     commands[np.abs(commands) < 1e-12] = 0.0
     return commands
+
+
+def command_kind(commands: torch.Tensor) -> torch.Tensor:
+    """Index into ``COMMAND_KINDS`` of each (v_x [m/s], v_y [m/s], ω_z [rad/s]) command (N, 3).
+
+    Zero xy velocity is ``still`` (with ω_z = 0) or ``turn``; otherwise the xy direction picks the
+    nearest axis (exactly between two, it picks forward or backward: round half to even).
+    """
+    moving = torch.linalg.vector_norm(commands[:, :2], dim=-1) > 0
+    angle = torch.atan2(commands[:, 1], commands[:, 0])
+    quadrant = torch.remainder(torch.round(angle / (torch.pi / 2)), 4).long()  # 0 forward, 1 left, 2 back, 3 right
+    standing = torch.where(commands[:, 2] == 0, 0, 1)
+    return torch.where(moving, 2 + quadrant, standing)

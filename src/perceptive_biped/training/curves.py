@@ -24,8 +24,9 @@ def column_values(rows: list[dict], column: str) -> np.ndarray:
 
 
 def per_terrain_series(rows: list[dict], prefix: str) -> dict[str, np.ndarray]:
-    """The columns of ``rows`` named ``prefix<terrain>`` (e.g. ``Terrain/fall_fraction_``) as
-    float arrays by terrain name, empty cells (rows logged before the column existed) as NaN."""
+    """The columns of ``rows`` named ``prefix<name>`` (e.g. ``Terrain/fall_fraction_``: by terrain
+    type, ``Command/fall_fraction_``: by command kind) as float arrays by name, empty cells (rows
+    logged before the column existed) as NaN."""
     names = [key[len(prefix) :] for key in (rows[0] if rows else {}) if key.startswith(prefix)]
     return {name: column_values(rows, prefix + name) for name in names}
 
@@ -58,16 +59,17 @@ def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None
     if not rows:
         raise ValueError(f"{path} has no rows yet")
     steps = np.array([float(r["env_steps"]) for r in rows]) / 1e6
-    by_terrain = [
+    breakdowns = [
         (label, series)
         for label, series in (
+            ("fall fraction by command (10-it. mean)", per_terrain_series(rows, "Command/fall_fraction_")),
             ("fall fraction by terrain (10-it. mean)", per_terrain_series(rows, "Terrain/fall_fraction_")),
             ("curriculum level by terrain", per_terrain_series(rows, "level_")),
         )
         if series and any(np.isfinite(values).any() for values in series.values())
     ]
-    columns = 3 if not by_terrain else 4
-    fig, axes = plt.subplots(2, columns, figsize=(14 if columns == 3 else 18, 7), sharex=True)
+    columns = max(3, -(-(len(PANELS) + len(breakdowns)) // 2))
+    fig, axes = plt.subplots(2, columns, figsize=(4 + 4.7 * (columns - 1), 7), sharex=True)
     panels = list(axes.ravel())
     for ax, (key, label) in zip(panels, PANELS):
         values = column_values(rows, key)
@@ -75,14 +77,14 @@ def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None
         if len(values) >= 10:
             ax.plot(steps[9:], moving_mean(values), lw=1.5)
         ax.set(title=label)
-    for ax, (label, series) in zip(panels[len(PANELS) :], by_terrain):
+    for ax, (label, series) in zip(panels[len(PANELS) :], breakdowns):
         for name, values in series.items():
             if len(values) >= 10:
                 ax.plot(steps[9:], moving_mean(values), lw=1.2, label=name)
         ax.set(title=label)
         if ax.lines:
             ax.legend(fontsize=7)
-    for ax in panels[len(PANELS) + len(by_terrain) :]:
+    for ax in panels[len(PANELS) + len(breakdowns) :]:
         ax.set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("env steps [M]")

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from perceptive_biped.env.commands import COMMAND_KINDS
 from perceptive_biped.env.cassie_env import GROUP_DIMS
 from perceptive_biped.env.rsl_rl_env import RslRlCassieEnv
 from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_from_teacher
@@ -380,7 +381,7 @@ class Trainer:
             self._writer.add_scalar(key, float(np.mean(values)), self.env_steps)
         episode_columns = ["Episode/return", "Episode/length_steps", "Episode/fall_fraction"] + [
             f"Episode_Reward/{term}" for term in self.config.env.rewards.TERMS
-        ]
+        ] + [f"Command/fall_fraction_{kind}" for kind in COMMAND_KINDS]
         terrain = self.config.env.terrain
         if terrain.enabled:
             names, _ = terrain.probabilities()
