@@ -50,13 +50,14 @@ class CommandConfig:
     min_speed_m_s: float | None = None
     """None (the paper): every walking command at ``speed_m_s``. Else each walking command's speed
     is drawn uniformly from [min_speed_m_s, speed_m_s] [m/s]. Slow commands give a policy that so far
-    walks only forward a reachable first target (slow backward walking); the velocity rewards measure
+    walks only forward a reachable first target, such as slow backward walking; the velocity rewards measure
     the velocity as a fraction of the commanded speed."""
     max_backward_speed_m_s: float | None = None
     """None (the paper): backward commands as fast as the others. Else every walking command whose
     backward speed −v_x exceeds this [m/s] is scaled down, direction kept, to −v_x = this: the
     backward case and the backward half of the random headings. Flat-ground policies that walk
-    forward at 0.9 m/s have so far fallen within 2 s under every 1 m/s backward command."""
+    forward at 0.9 m/s have so far fallen within 2 s under every 1 m/s backward command, and a cap
+    of 0.5 or 0.2 m/s has not yet stopped those falls (docs/measurements/command_mix, session 24)."""
 
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
