@@ -440,14 +440,13 @@ class CassieEnv:
         }
         for name, sums in self.episode_term_sums.items():
             log[f"Episode_Reward/{name}"] = float((sums[done_ids] / lengths).mean())
+        fell = failed[done_ids].float()
         # which command the robot falls under (the one in force when the episode ended)
         kinds = command_kind(self.commands[done_ids])
-        fell = failed[done_ids].float()
         for index in torch.unique(kinds).tolist():
             log[f"Command/fall_fraction_{COMMAND_KINDS[index]}"] = float(fell[kinds == index].mean())
         if self.config.terrain.enabled:  # which terrain type makes the robot fall
             types = self.terrain_type[done_ids]
-            fell = failed[done_ids].float()
             for index in torch.unique(types).tolist():
                 log[f"Terrain/fall_fraction_{TERRAIN_TYPES[index]}"] = float(fell[types == index].mean())
         return log
