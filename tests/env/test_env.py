@@ -10,6 +10,7 @@ import torch
 
 from perceptive_biped.env import GROUP_DIMS, PROPRIOCEPTION_DIM, CassieEnv, EnvConfig
 from perceptive_biped.env import gait
+from perceptive_biped.env.config import CommandConfig, RewardConfig
 from perceptive_biped.robot import ACTION_SCALE_RAD, MEASURED_JOINT_NAMES, MOTOR_NAMES, NEUTRAL_TARGETS_RAD
 
 
@@ -162,6 +163,39 @@ def test_falls_are_logged_by_the_command_in_force():
     _, _, _, extras = env.step(torch.zeros(4, 10))
     by_command = {key: value for key, value in extras["log"].items() if key.startswith("Command/")}
     assert by_command == {f"Command/fall_fraction_{kind}": 1.0 for kind in ("still", "backward", "turn")}
+
+
+def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_in_mujoco():
+    only_swing = {name: 0.0 for name in RewardConfig.TERMS} | {"swing_progress": 1.0}
+    env = small_env(
+        num_envs=4, rewards=RewardConfig(**only_swing), commands=CommandConfig(resample_during_episode=False), min_pelvis_height_m=0.0
+    )
+    env.commands[:] = torch.tensor([[-0.5, 0.0, 0.0], [0.0, 0.6, 0.0], [0.8, 0.0, 0.0], [0.6, -0.3, 0.0]])
+    command = env.commands.numpy()[:, :2]
+    foot_site = [env.cassie.indices.sensor[f"{side}-foot-pos"] for side in ("left", "right")]
+    contact_site = [env.cassie.indices.sensor[f"{side}-foot-contact"] for side in ("left", "right")]
+    positions = lambda: np.stack([env.physics.sensordata[:, site] for site in foot_site], axis=1)  # noqa: E731
+    anchor, was_in_contact = positions(), np.ones((4, 2), bool)
+    generator, touch_downs = torch.Generator().manual_seed(0), 0
+    for _ in range(60):
+        _, reward, done, _ = env.step(0.6 * torch.randn(4, 10, generator=generator))
+        assert not done.any()
+        now = positions()
+        force = np.stack([np.linalg.norm(env.physics.sensordata[:, site][:, 1:], axis=-1) for site in contact_site], axis=1)
+        in_contact = force > env.config.rewards.contact_threshold_n
+        w, x, y, z = env.physics.qpos[:, 3:7].T
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        delta = now[..., :2] - anchor[..., :2]
+        heading = np.stack([np.cos(yaw)[:, None] * delta[..., 0] + np.sin(yaw)[:, None] * delta[..., 1],
+                            -np.sin(yaw)[:, None] * delta[..., 0] + np.cos(yaw)[:, None] * delta[..., 1]], axis=-1)
+        stride = (command**2).sum(-1) * 28 * env.policy_dt_s
+        fraction = np.clip((heading * command[:, None]).sum(-1) / stride[:, None], -1.0, 1.0)
+        first_contact = in_contact & ~was_in_contact
+        touch_downs += int(first_contact.sum())
+        np.testing.assert_allclose(reward.numpy(), (fraction * first_contact).sum(-1), atol=1e-4)
+        anchor = np.where(in_contact[..., None], now, anchor)
+        was_in_contact = in_contact
+    assert touch_downs >= 8  # the random actions lift the feet often enough to test something
 
 
 def test_commands_are_redrawn_at_reset_and_once_mid_episode():

@@ -33,8 +33,10 @@ def make_inputs(**overrides) -> RewardInputs:
         air_time=torch.zeros(n, 2),
         terrain_difficulty=torch.zeros(n),
         failed=torch.zeros(n, dtype=torch.bool),
+        swing_displacement=torch.zeros(n, 2, 3),
     )
     values.update({k: torch.as_tensor(v, dtype=values[k].dtype) for k, v in overrides.items()})
+    values["gait_period_s"] = 0.7
     return RewardInputs(**values)
 
 
@@ -179,3 +181,20 @@ def test_a_lin_vel_linear_weight_adds_its_weighted_term_to_the_total():
     assert "lin_vel_linear" not in terms_default
     assert float(terms_weighted["lin_vel_linear"][0]) == pytest.approx(-0.3, abs=1e-6)
     assert float(total_weighted[0] - total_default[0]) == pytest.approx(-0.3, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "command, displacement, contact, expected",
+    [
+        # 0.5 m/s backward over a 0.7 s period is a 0.35 m stride: half of it earns 0.5
+        ([-0.5, 0.0, 0.0], [[-0.175, 0.0, 0.0], [-1.0, 0.0, 0.0]], [True, False], 0.5),
+        ([-0.5, 0.0, 0.0], [[-0.175, 0.0, 0.0], [-1.0, 0.0, 0.0]], [True, True], 0.5 + 1.0),  # clipped at a full stride
+        ([-0.5, 0.0, 0.0], [[0.7, 0.0, 0.0], [0.0, 0.0, 0.0]], [True, True], -1.0),  # forward under a backward command
+        ([0.0, 0.5, 0.0], [[0.2, 0.07, 0.05], [0.0, 0.0, 0.0]], [True, False], 0.2),  # only the part along the command
+        ([1.0, 0.0, 0.0], [[0.35, 0.0, 0.0], [0.35, 0.0, 0.0]], [False, False], 0.0),  # paid at touch-down only
+        ([0.0, 0.0, 1.0], [[0.35, 0.0, 0.0], [0.35, 0.0, 0.0]], [True, True], 0.0),  # nothing to walk towards
+    ],
+)
+def test_swing_progress_is_the_clipped_fraction_of_a_stride_along_the_command(command, displacement, contact, expected):
+    value = term("swing_progress", command=[command], swing_displacement=[displacement], first_contact=[contact])
+    assert value == pytest.approx(expected, abs=1e-6)

@@ -163,6 +163,8 @@ class CassieEnv:
         self.targets = self.neutral_targets.repeat(n, 1)
         self.previous_targets = self.targets.clone()
         self.air_time = torch.zeros(n, 2, device=dev)
+        self.foot_anchor = torch.zeros(n, 2, 3, device=dev)
+        """Each foot's world position [m] on the last step it was in contact (its touch-down swing starts there)."""
         self.terrain_difficulty = torch.zeros(n, device=dev)
         """Difficulty each env's current terrain was generated with."""
         self.terrain_type = torch.zeros(n, dtype=torch.long, device=dev)
@@ -240,7 +242,10 @@ class CassieEnv:
             air_time=air_time_at_contact,
             terrain_difficulty=self.terrain_difficulty,
             failed=failed,
+            swing_displacement=rotate_into_heading(state.foot_pos - self.foot_anchor, state.yaw[:, None].expand(-1, 2)),
+            gait_period_s=cfg.gait_period_steps * self.policy_dt_s,
         )
+        self.foot_anchor = torch.where(in_contact[..., None], state.foot_pos, self.foot_anchor)
         rewards, terms = compute_rewards(inputs, cfg.rewards, self.gait_clock_factor)
         # a diverged env's state is garbage: it earns nothing this step
         rewards = torch.where(diverged, torch.zeros_like(rewards), rewards)
@@ -403,6 +408,7 @@ class CassieEnv:
         if self.height_noise is not None:
             self.height_noise.reset(ids)
         self.state = self._read_state()
+        self.foot_anchor[ids] = self.state.foot_pos[ids]
 
     def _regenerate_terrain(self, env_ids: np.ndarray, ids: torch.Tensor) -> None:
         """Draw each reset env's terrain type and build it at its curriculum difficulty."""

@@ -126,6 +126,9 @@ class RewardConfig:
     # not in the paper or the reference (weight 0): stays linear far from the command, where the
     # exp-shaped velocity terms are flat and give no gradient for reversing a forward gait
     lin_vel_linear: float = 0.0
+    # not in the paper or the reference (weight 0): pays each touch-down for the distance the swing
+    # carried the foot along the command, so stepping back is rewarded before the velocity is reached
+    swing_progress: float = 0.0
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
     foot_force_scale_n: float = 300.0
@@ -151,6 +154,7 @@ class RewardConfig:
         "termination",
         "lin_vel_mse",
         "lin_vel_linear",
+        "swing_progress",
     )
 
     def __post_init__(self) -> None:

@@ -39,6 +39,10 @@ class RewardInputs:
         air_time: air time accumulated before that touch-down (N, 2) [s].
         terrain_difficulty: curriculum factor per env (N,) in [0, 1].
         failed: envs that fell this step (N,) bool.
+        swing_displacement: per foot, its position now minus its position on the last step it was in
+            contact, in the heading frame (N, 2, 3) [m]; read at ``first_contact``, it is how far that
+            swing carried the foot.
+        gait_period_s: the gait clock's period [s].
     """
 
     base_lin_vel: torch.Tensor
@@ -60,6 +64,8 @@ class RewardInputs:
     air_time: torch.Tensor
     terrain_difficulty: torch.Tensor
     failed: torch.Tensor
+    swing_displacement: torch.Tensor
+    gait_period_s: float
 
 
 def foot_frc(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -179,6 +185,22 @@ def lin_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """
     _, _, fraction, standing = _along_command(x)
     return torch.where(standing, torch.zeros_like(fraction), torch.clamp(fraction, -1.0, 1.0))
+
+
+def swing_progress(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """Σ_f clip(d_f·c / (‖c‖²·T), −1, 1)·[first contact_f] for a walking command c_xy, 0 at zero command.
+
+    d_f is the xy distance [m] foot f's swing just carried it (``swing_displacement``) and T the gait
+    period [s]: walking at the commanded speed, each foot travels ‖c‖·T per swing, so a full stride
+    along the command earns 1 and a stride against it −1. Stepping in place earns 0, which is what
+    the exp-shaped velocity terms cannot tell apart from leaning back until the robot falls.
+    """
+    command, _, _, standing = _along_command(x)
+    along = (x.swing_displacement[..., :2] * command[:, None]).sum(-1)
+    stride = (command**2).sum(-1, keepdim=True) * x.gait_period_s
+    fraction = torch.clamp(along / torch.clamp(stride, min=1e-12), -1.0, 1.0)
+    paid = (fraction * x.first_contact).sum(-1)
+    return torch.where(standing, torch.zeros_like(paid), paid)
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {
