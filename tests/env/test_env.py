@@ -188,7 +188,7 @@ def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_
         delta = now[..., :2] - anchor[..., :2]
         heading = np.stack([np.cos(yaw)[:, None] * delta[..., 0] + np.sin(yaw)[:, None] * delta[..., 1],
                             -np.sin(yaw)[:, None] * delta[..., 0] + np.cos(yaw)[:, None] * delta[..., 1]], axis=-1)
-        stride = (command**2).sum(-1) * 28 * env.policy_dt_s
+        stride = (command**2).sum(-1) * env.config.gait_period_steps * env.policy_dt_s
         fraction = np.clip((heading * command[:, None]).sum(-1) / stride[:, None], -1.0, 1.0)
         first_contact = in_contact & ~was_in_contact
         touch_downs += int(first_contact.sum())
