@@ -104,8 +104,13 @@ def _along_command(x: RewardInputs) -> tuple[torch.Tensor, torch.Tensor, torch.T
     (``CommandConfig.min_speed_m_s``) ask for their own speed.
     """
     command, velocity = x.command[:, :2], x.base_lin_vel[:, :2]
-    speed_sq = (command**2).sum(-1)
-    return command, velocity, (command * velocity).sum(-1) / torch.clamp(speed_sq, min=1e-12), speed_sq == 0
+    return command, velocity, _fraction_of_command(velocity, command), (command**2).sum(-1) == 0
+
+
+def _fraction_of_command(vector: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
+    """v·c / ‖c‖² over the last axis (broadcast): the part of ``vector`` along ``command`` in units of
+    the command's own length (0 for a zero command)."""
+    return (vector * command).sum(-1) / torch.clamp((command**2).sum(-1), min=1e-12)
 
 
 def lin_vel(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -196,9 +201,8 @@ def swing_progress(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     the exp-shaped velocity terms cannot tell apart from leaning back until the robot falls.
     """
     command, _, _, standing = _along_command(x)
-    along = (x.swing_displacement[..., :2] * command[:, None]).sum(-1)
-    stride = (command**2).sum(-1, keepdim=True) * x.gait_period_s
-    fraction = torch.clamp(along / torch.clamp(stride, min=1e-12), -1.0, 1.0)
+    # d·c / ‖c‖² [s] is how long the commanded velocity takes to cover d along it; a full stride takes T
+    fraction = torch.clamp(_fraction_of_command(x.swing_displacement[..., :2], command[:, None]) / x.gait_period_s, -1.0, 1.0)
     paid = (fraction * x.first_contact).sum(-1)
     return torch.where(standing, torch.zeros_like(paid), paid)
 
