@@ -198,6 +198,43 @@ def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_
     assert touch_downs >= 8  # the random actions lift the feet often enough to test something
 
 
+def test_foot_placement_and_pelvis_height_against_mujoco_feet_and_pelvis():
+    only_these = {name: 0.0 for name in RewardConfig.TERMS} | {"foot_placement": 1.0, "pelvis_height": 0.5}
+    env = small_env(
+        num_envs=4, rewards=RewardConfig(**only_these), commands=CommandConfig(resample_during_episode=False), min_pelvis_height_m=0.0
+    )
+    env.commands[:] = torch.tensor([[-0.5, 0.0, 0.0], [0.0, 0.6, 0.0], [0.8, 0.0, 0.0], [0.6, -0.3, 0.0]])
+    command = env.commands.numpy()[:, :2]
+    foot_site = [env.cassie.indices.sensor[f"{side}-foot-pos"] for side in ("left", "right")]
+    contact_site = [env.cassie.indices.sensor[f"{side}-foot-contact"] for side in ("left", "right")]
+
+    def feet_in_heading_frame():
+        qpos = env.physics.qpos
+        w, x, y, z = qpos[:, 3:7].T
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        delta = np.stack([env.physics.sensordata[:, site] for site in foot_site], axis=1)[..., :2] - qpos[:, None, :2]
+        return np.stack([np.cos(yaw)[:, None] * delta[..., 0] + np.sin(yaw)[:, None] * delta[..., 1],
+                         -np.sin(yaw)[:, None] * delta[..., 0] + np.cos(yaw)[:, None] * delta[..., 1]], axis=-1)
+
+    home = feet_in_heading_frame()  # the freshly reset standing pose
+    was_in_contact = np.ones((4, 2), bool)
+    generator, touch_downs = torch.Generator().manual_seed(1), 0
+    for _ in range(60):
+        _, reward, done, _ = env.step(0.6 * torch.randn(4, 10, generator=generator))
+        assert not done.any()
+        force = np.stack([np.linalg.norm(env.physics.sensordata[:, site][:, 1:], axis=-1) for site in contact_site], axis=1)
+        in_contact = force > env.config.rewards.contact_threshold_n
+        first_contact = in_contact & ~was_in_contact
+        half_stance_s = 0.5 * env.config.stance_ratio * env.config.gait_period_steps * env.policy_dt_s
+        along_s = ((feet_in_heading_frame() - home) * command[:, None]).sum(-1) / (command**2).sum(-1)[:, None]
+        placement = (np.clip(along_s / half_stance_s, -1.0, 1.0) * first_contact).sum(-1)
+        below_m = np.clip(0.9 - env.physics.qpos[:, 2], 0.0, None)  # flat ground at z = 0
+        np.testing.assert_allclose(reward.numpy(), placement + 0.5 * np.exp(-((below_m / 0.1) ** 2)), atol=1e-4)
+        touch_downs += int(first_contact.sum())
+        was_in_contact = in_contact
+    assert touch_downs >= 8
+
+
 def test_commands_are_redrawn_at_reset_and_once_mid_episode():
     env = small_env(num_envs=64, min_pelvis_height_m=0.0)
     first = env.commands.clone()

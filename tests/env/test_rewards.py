@@ -34,9 +34,12 @@ def make_inputs(**overrides) -> RewardInputs:
         terrain_difficulty=torch.zeros(n),
         failed=torch.zeros(n, dtype=torch.bool),
         swing_displacement=torch.zeros(n, 2, 3),
+        foot_offset=torch.zeros(n, 2, 3),
+        pelvis_height=torch.full((n,), 1.0),
     )
     values.update({k: torch.as_tensor(v, dtype=values[k].dtype) for k, v in overrides.items()})
     values["gait_period_s"] = 0.7
+    values["stance_s"] = 0.42
     return RewardInputs(**values)
 
 
@@ -198,3 +201,33 @@ def test_a_lin_vel_linear_weight_adds_its_weighted_term_to_the_total():
 def test_swing_progress_is_the_clipped_fraction_of_a_stride_along_the_command(command, displacement, contact, expected):
     value = term("swing_progress", command=[command], swing_displacement=[displacement], first_contact=[contact])
     assert value == pytest.approx(expected, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "command, offset, contact, expected",
+    [
+        # 0.5 m/s with 0.42 s of stance puts the neutral point 0.105 m ahead: half of it earns 0.5
+        ([0.5, 0.0, 0.0], [[0.0525, 0.1, 0.0], [-0.3, -0.1, 0.0]], [True, False], 0.5),
+        ([-0.5, 0.0, 0.0], [[-0.3, 0.1, 0.0], [-0.0525, -0.1, 0.0]], [True, True], 1.0 + 0.5),  # behind = ahead when backing
+        ([-0.5, 0.0, 0.0], [[0.3, 0.1, 0.0], [0.2, -0.1, 0.0]], [True, True], -2.0),  # feet in front under a backward command
+        ([0.0, 1.0, 0.0], [[0.4, 0.105, -0.9], [0.0, 0.0, 0.0]], [True, False], 0.5),  # only the part along the command
+        ([1.0, 0.0, 0.0], [[0.3, 0.0, 0.0], [0.3, 0.0, 0.0]], [False, False], 0.0),  # paid at touch-down only
+        ([0.0, 0.0, 1.0], [[0.3, 0.0, 0.0], [0.3, 0.0, 0.0]], [True, True], 0.0),  # nothing to walk towards
+    ],
+)
+def test_foot_placement_is_the_clipped_fraction_of_the_neutral_point_reached(command, offset, contact, expected):
+    value = term("foot_placement", command=[command], foot_offset=[offset], first_contact=[contact])
+    assert value == pytest.approx(expected, abs=1e-6)
+
+
+@pytest.mark.parametrize("height_m, expected", [(1.2, 1.0), (0.9, 1.0), (0.85, math.exp(-0.25)), (0.6, math.exp(-9.0))])
+def test_pelvis_height_is_one_when_upright_and_a_gaussian_below_the_target(height_m, expected):
+    assert term("pelvis_height", pelvis_height=[height_m]) == pytest.approx(expected, rel=1e-5)
+
+
+def test_pelvis_height_reads_its_target_and_scale_from_the_config():
+    config = RewardConfig(pelvis_height_target_m=1.0, pelvis_height_scale_m=0.2)
+    value = REWARD_TERMS["pelvis_height"](make_inputs(pelvis_height=[0.8]), config)
+    assert float(value[0]) == pytest.approx(math.exp(-1.0), rel=1e-5)
+    with pytest.raises(ValueError, match="pelvis_height_scale_m"):
+        RewardConfig(pelvis_height_scale_m=0.0)

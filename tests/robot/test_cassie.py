@@ -144,6 +144,21 @@ def test_foot_sensors_against_mujoco_contacts_and_geometry(cassie):
         np.testing.assert_allclose(data.sensordata[sensor[f"{side}-foot-pos"]], data.geom_xpos[capsule], atol=1e-9)
 
 
+def test_home_foot_offsets_are_the_sole_capsules_under_the_hips_in_the_pelvis_frame(cassie):
+    model = cassie.model
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_forward(model, data)
+    pelvis_rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(pelvis_rotation, data.qpos[3:7])
+    for side, body, offset in zip(("left", "right"), cassie.indices.foot_bodies, cassie.home_foot_offsets_m):
+        capsule = next(g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE)
+        np.testing.assert_allclose(offset, pelvis_rotation.reshape(3, 3).T @ (data.geom_xpos[capsule] - data.qpos[:3]), atol=1e-9)
+    left, right = cassie.home_foot_offsets_m
+    np.testing.assert_allclose(left * [1, -1, 1], right, atol=1e-6)  # a symmetric stance
+    assert 0.1 < left[1] < 0.2 and abs(left[0]) < 0.02 and left[2] < -0.9  # hip-wide, under the pelvis
+
+
 def test_foot_axis_points_heel_to_toe_forward_in_the_home_pose(cassie):
     data = mujoco.MjData(cassie.model)
     mujoco.mj_resetDataKeyframe(cassie.model, data, 0)

@@ -98,6 +98,10 @@ class CassieState:
     yaw: torch.Tensor  # (N,) rad
     pelvis_height: torch.Tensor  # (N,) m above the terrain under the pelvis
 
+    def per_foot_in_heading(self, world: torch.Tensor) -> torch.Tensor:
+        """Rotate per-foot world vectors (N, 2, 3) into each env's heading frame (same units)."""
+        return rotate_into_heading(world, self.yaw[:, None].expand(-1, 2))
+
 
 class CassieEnv:
     """``num_envs`` Cassies walking on per-env terrain, stepped in MuJoCo's C threads.
@@ -155,6 +159,7 @@ class CassieEnv:
         self.velocity_clock = as_float(gait.foot_velocity_clock(period, stance))
         self._home_qpos = self.cassie.home_qpos.copy()
         self._home_ctrl = self.cassie.model.key("home").ctrl.copy()
+        self._home_foot_offset = as_float(self.cassie.home_foot_offsets_m)
 
         n, dev = self.num_envs, self.device
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
@@ -242,8 +247,11 @@ class CassieEnv:
             air_time=air_time_at_contact,
             terrain_difficulty=self.terrain_difficulty,
             failed=failed,
-            swing_displacement=rotate_into_heading(state.foot_pos - self.foot_anchor, state.yaw[:, None].expand(-1, 2)),
+            swing_displacement=state.per_foot_in_heading(state.foot_pos - self.foot_anchor),
             gait_period_s=cfg.gait_period_steps * self.policy_dt_s,
+            foot_offset=state.per_foot_in_heading(state.foot_pos - state.base_pos[:, None]) - self._home_foot_offset,
+            pelvis_height=state.pelvis_height,
+            stance_s=cfg.stance_ratio * cfg.gait_period_steps * self.policy_dt_s,
         )
         self.foot_anchor = torch.where(in_contact[..., None], state.foot_pos, self.foot_anchor)
         rewards, terms = compute_rewards(inputs, cfg.rewards, self.gait_clock_factor)
@@ -488,9 +496,8 @@ class CassieEnv:
 
     def _observe_privileged(self) -> torch.Tensor:
         s = self.state
-        yaw_per_foot = s.yaw[:, None].expand(-1, 2)
-        foot_vel = rotate_into_heading(s.foot_lin_vel, yaw_per_foot)
-        foot_rel = rotate_into_heading(s.foot_pos - s.base_pos[:, None], yaw_per_foot)
+        foot_vel = s.per_foot_in_heading(s.foot_lin_vel)
+        foot_rel = s.per_foot_in_heading(s.foot_pos - s.base_pos[:, None])
         return torch.cat(
             (
                 rotate_into_heading(s.base_lin_vel_world, s.yaw),

@@ -129,6 +129,14 @@ class RewardConfig:
     # not in the paper or the reference (weight 0): pays each touch-down for the distance the swing
     # carried the foot along the command, so stepping back is rewarded before the velocity is reached
     swing_progress: float = 0.0
+    # not in the paper or the reference (weight 0): pays each touch-down for landing ahead of the
+    # pelvis along the command (Raibert's neutral point), which a backward lean with the feet in
+    # front of the pelvis loses at every step
+    foot_placement: float = 0.0
+    # not in the paper or the reference (weight 0): pays an upright pelvis, which a crouch loses
+    pelvis_height: float = 0.0
+    pelvis_height_target_m: float = 0.9
+    pelvis_height_scale_m: float = 0.1
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
     foot_force_scale_n: float = 300.0
@@ -155,6 +163,8 @@ class RewardConfig:
         "lin_vel_mse",
         "lin_vel_linear",
         "swing_progress",
+        "foot_placement",
+        "pelvis_height",
     )
 
     def __post_init__(self) -> None:
@@ -162,7 +172,7 @@ class RewardConfig:
             value = getattr(self, name)
             if not math.isfinite(value):
                 raise ValueError(f"RewardConfig.{name} must be finite, got {value!r}")
-        for name in ("contact_threshold_n", "foot_force_scale_n", "foot_speed_scale_m_s"):
+        for name in ("contact_threshold_n", "foot_force_scale_n", "foot_speed_scale_m_s", "pelvis_height_target_m", "pelvis_height_scale_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RewardConfig.{name} must be > 0, got {getattr(self, name)!r}")
         _check_range("RewardConfig", "airtime_target_s", self.airtime_target_s, 0.0, 10.0)

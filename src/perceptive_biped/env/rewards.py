@@ -43,6 +43,10 @@ class RewardInputs:
             contact, in the heading frame (N, 2, 3) [m]; read at ``first_contact``, it is how far that
             swing carried the foot.
         gait_period_s: the gait clock's period [s].
+        foot_offset: per foot, its position relative to the pelvis minus the same at the home pose, in
+            the heading frame (N, 2, 3) [m]: how far the foot is from where it stands under its hip.
+        pelvis_height: pelvis height above the terrain under it (N,) [m].
+        stance_s: how long each foot is in stance per gait period [s].
     """
 
     base_lin_vel: torch.Tensor
@@ -66,6 +70,9 @@ class RewardInputs:
     failed: torch.Tensor
     swing_displacement: torch.Tensor
     gait_period_s: float
+    foot_offset: torch.Tensor
+    pelvis_height: torch.Tensor
+    stance_s: float
 
 
 def foot_frc(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -205,6 +212,29 @@ def swing_progress(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     fraction = torch.clamp(_fraction_of_command(x.swing_displacement[..., :2], command[:, None]) / x.gait_period_s, -1.0, 1.0)
     paid = (fraction * x.first_contact).sum(-1)
     return torch.where(standing, torch.zeros_like(paid), paid)
+
+
+def foot_placement(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """Σ_f clip(o_f·c / (‖c‖²·T_s/2), −1, 1)·[first contact_f] for a walking command c_xy, 0 at zero command.
+
+    o_f is where foot f touched down relative to its stance point under the hip [m] (``foot_offset``)
+    and T_s the stance time [s]. Raibert's neutral point for walking at ‖c‖ is ‖c‖·T_s/2 ahead of the
+    hip along the command: landing there or further earns 1, under the hip 0, as far behind it −1. A
+    backward lean that plants the feet in front of the pelvis under a backward command pays −1 per
+    touch-down.
+    """
+    command, _, _, standing = _along_command(x)
+    # o·c / ‖c‖² [s] is how long the commanded velocity takes to cover o along it
+    fraction = torch.clamp(_fraction_of_command(x.foot_offset[..., :2], command[:, None]) / (0.5 * x.stance_s), -1.0, 1.0)
+    paid = (fraction * x.first_contact).sum(-1)
+    return torch.where(standing, torch.zeros_like(paid), paid)
+
+
+def pelvis_height(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """1 at or above ``pelvis_height_target_m``, else exp(−((h − target)/scale)²) with h, target and
+    scale in m: an upright pelvis, at every command."""
+    below = torch.clamp(cfg.pelvis_height_target_m - x.pelvis_height, min=0.0)
+    return torch.exp(-((below / cfg.pelvis_height_scale_m) ** 2))
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {

@@ -330,6 +330,17 @@ class CassieModel:
         """Standing pose [m, quaternion, rad] with the feet on flat ground at z = 0."""
 
     @cached_property
+    def home_foot_offsets_m(self) -> np.ndarray:
+        """Each foot sole's position minus the pelvis's at the home pose, in the pelvis frame (2, 3) [m],
+        left then right: where the feet stand under the hips."""
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = self.home_qpos
+        mujoco.mj_kinematics(self.model, data)
+        pelvis = self.indices.pelvis_body
+        soles = np.stack([data.site(name).xpos for name in FOOT_SITE_NAMES])
+        return (soles - data.xpos[pelvis]) @ data.xmat[pelvis].reshape(3, 3)
+
+    @cached_property
     def nominal(self) -> dict[str, np.ndarray]:
         """Copies of the model fields that domain randomisation scales."""
         m = self.model
