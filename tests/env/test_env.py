@@ -300,3 +300,20 @@ def test_gait_clock_factor_is_validated():
         env.set_gait_clock_factor(1.5)
     env.set_gait_clock_factor(0.0)
     _, _, _, _ = env.step(torch.zeros(1, 10))
+
+
+def test_reset_speed_fraction_starts_the_robot_moving_along_its_command():
+    still, moving = small_env(num_envs=8, seed=3), small_env(num_envs=8, seed=3, reset_speed_fraction=0.8)
+    assert torch.equal(still.commands, moving.commands)  # the option draws nothing from the env's generator
+    np.testing.assert_array_equal(still.physics.qvel, 0.0)
+    commands = moving.commands.numpy()
+    np.testing.assert_allclose(moving.physics.qvel[:, :2], 0.8 * commands[:, :2], rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(moving.physics.qvel[:, 2:], 0.0)
+    # MuJoCo's own pelvis velocity after one policy step still points along the command
+    moving.step(torch.zeros(8, 10))
+    walking = np.linalg.norm(commands[:, :2], axis=-1) > 0.25
+    assert walking.sum() >= 3
+    along = (moving.physics.qvel[:, :2] * commands[:, :2]).sum(-1)
+    assert (along[walking] > 0).all()
+    with pytest.raises(ValueError, match="reset_speed_fraction"):
+        EnvConfig(reset_speed_fraction=-0.1)

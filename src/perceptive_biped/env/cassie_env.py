@@ -398,7 +398,6 @@ class CassieEnv:
         qpos = np.repeat(self._home_qpos[None], count, axis=0)
         spawn_height = self.terrain.height_at(torch.zeros(count, 1, 2, device=self.device), ids)[:, 0]
         qpos[:, 2] += spawn_height.cpu().numpy()
-        self.physics.reset(env_ids, qpos, np.zeros((count, self.physics.qvel.shape[1])), np.repeat(self._home_ctrl[None], count, 0))
 
         self.episode_length_buf[ids] = 0
         self.targets[ids] = self.neutral_targets
@@ -411,6 +410,10 @@ class CassieEnv:
             sums[ids] = 0.0
         commands = sample_commands(self.rng, count, cfg.commands)
         self.commands[ids] = torch.as_tensor(commands, dtype=torch.float32, device=self.device)
+        qvel = np.zeros((count, self.physics.qvel.shape[1]))
+        # the free joint's linear velocity is in the world frame, which the home pose's heading matches
+        qvel[:, :2] = cfg.reset_speed_fraction * commands[:, :2]
+        self.physics.reset(env_ids, qpos, qvel, np.repeat(self._home_ctrl[None], count, 0))
         change = self.rng.integers(1, cfg.episode_length_steps, size=count)
         self.command_change_step[ids] = torch.as_tensor(change, device=self.device)
         if self.height_noise is not None:

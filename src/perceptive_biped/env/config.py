@@ -202,6 +202,9 @@ class EnvConfig:
             terrain under it leaves this range.
         field_margin_m: episode times out when the pelvis comes this close to the field edge.
         gait_clock_factor: c_r at start (1 = clock-based gait rewards, 0 = airtime rewards).
+        reset_speed_fraction: each episode starts with the whole robot moving at this fraction of
+            its commanded xy velocity (0 = at rest, the paper's reset), so that its first steps
+            must catch a motion along the command (not in the paper or the reference).
         observation_groups: groups computed and returned; others are never computed.
         raise_on_invalid_action: NaN/inf actions raise (True) instead of being rejected silently.
     """
@@ -224,6 +227,7 @@ class EnvConfig:
     max_pelvis_height_m: float = 3.0
     field_margin_m: float = 1.0
     gait_clock_factor: float = 1.0
+    reset_speed_fraction: float = 0.0
     observation_groups: tuple[str, ...] = ("proprioception", "privileged")
 
     def __post_init__(self) -> None:
@@ -239,6 +243,7 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.sim_backend must be 'mujoco' or 'warp', got {self.sim_backend!r}")
         _check_range("EnvConfig", "stance_ratio", self.stance_ratio, 0.0, 1.0)
         _check_range("EnvConfig", "gait_clock_factor", self.gait_clock_factor, 0.0, 1.0)
+        _check_range("EnvConfig", "reset_speed_fraction", self.reset_speed_fraction, 0.0, 1.5)
         if not 0 <= self.min_pelvis_height_m < self.max_pelvis_height_m:
             raise ValueError(
                 "EnvConfig: need 0 <= min_pelvis_height_m < max_pelvis_height_m, got "
