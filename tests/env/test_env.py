@@ -165,15 +165,22 @@ def test_falls_are_logged_by_the_command_in_force():
     assert by_command == {f"Command/fall_fraction_{kind}": 1.0 for kind in ("still", "backward", "turn")}
 
 
-def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_in_mujoco():
-    only_swing = {name: 0.0 for name in RewardConfig.TERMS} | {"swing_progress": 1.0}
+def four_walking_commands_env(**weights: float) -> tuple[CassieEnv, np.ndarray, list[slice], list[slice]]:
+    """4 envs that never fall, paid only the given reward terms, with fixed xy commands: the env, its
+    xy commands [m/s], and the sensordata slices of each foot's sole position and contact force."""
+    only = {name: 0.0 for name in RewardConfig.TERMS} | weights
     env = small_env(
-        num_envs=4, rewards=RewardConfig(**only_swing), commands=CommandConfig(resample_during_episode=False), min_pelvis_height_m=0.0
+        num_envs=4, rewards=RewardConfig(**only), commands=CommandConfig(resample_during_episode=False), min_pelvis_height_m=0.0
     )
     env.commands[:] = torch.tensor([[-0.5, 0.0, 0.0], [0.0, 0.6, 0.0], [0.8, 0.0, 0.0], [0.6, -0.3, 0.0]])
-    command = env.commands.numpy()[:, :2]
-    foot_site = [env.cassie.indices.sensor[f"{side}-foot-pos"] for side in ("left", "right")]
-    contact_site = [env.cassie.indices.sensor[f"{side}-foot-contact"] for side in ("left", "right")]
+    sensor = env.cassie.indices.sensor
+    foot_site = [sensor[f"{side}-foot-pos"] for side in ("left", "right")]
+    contact_site = [sensor[f"{side}-foot-contact"] for side in ("left", "right")]
+    return env, env.commands.numpy()[:, :2], foot_site, contact_site
+
+
+def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_in_mujoco():
+    env, command, foot_site, contact_site = four_walking_commands_env(swing_progress=1.0)
     positions = lambda: np.stack([env.physics.sensordata[:, site] for site in foot_site], axis=1)  # noqa: E731
     anchor, was_in_contact = positions(), np.ones((4, 2), bool)
     generator, touch_downs = torch.Generator().manual_seed(0), 0
@@ -199,14 +206,7 @@ def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_
 
 
 def test_foot_placement_and_pelvis_height_against_mujoco_feet_and_pelvis():
-    only_these = {name: 0.0 for name in RewardConfig.TERMS} | {"foot_placement": 1.0, "pelvis_height": 0.5}
-    env = small_env(
-        num_envs=4, rewards=RewardConfig(**only_these), commands=CommandConfig(resample_during_episode=False), min_pelvis_height_m=0.0
-    )
-    env.commands[:] = torch.tensor([[-0.5, 0.0, 0.0], [0.0, 0.6, 0.0], [0.8, 0.0, 0.0], [0.6, -0.3, 0.0]])
-    command = env.commands.numpy()[:, :2]
-    foot_site = [env.cassie.indices.sensor[f"{side}-foot-pos"] for side in ("left", "right")]
-    contact_site = [env.cassie.indices.sensor[f"{side}-foot-contact"] for side in ("left", "right")]
+    env, command, foot_site, contact_site = four_walking_commands_env(foot_placement=1.0, pelvis_height=0.5)
 
     def feet_in_heading_frame():
         qpos = env.physics.qpos
