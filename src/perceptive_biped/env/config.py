@@ -130,7 +130,7 @@ class RewardConfig:
     # carried the foot along the command, so stepping back is rewarded before the velocity is reached
     swing_progress: float = 0.0
     # not in the paper or the reference (weight 0): pays each touch-down for landing ahead of the
-    # pelvis along the command (Raibert's neutral point), which a backward lean with the feet in
+    # hip along the command (Raibert's neutral point), which a backward lean with the feet in
     # front of the pelvis loses at every step
     foot_placement: float = 0.0
     # not in the paper or the reference (weight 0): pays an upright pelvis, which a crouch loses
