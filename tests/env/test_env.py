@@ -165,36 +165,54 @@ def test_falls_are_logged_by_the_command_in_force():
     assert by_command == {f"Command/fall_fraction_{kind}": 1.0 for kind in ("still", "backward", "turn")}
 
 
-def four_walking_commands_env(**weights: float) -> tuple[CassieEnv, np.ndarray, list[slice], list[slice]]:
+class MujocoFeet:
+    """Reads of an env's MuJoCo data, independent of the env's own state: sole positions, contacts,
+    and the rotation into each env's heading frame."""
+
+    def __init__(self, env: CassieEnv):
+        sensor = env.cassie.indices.sensor
+        self.env = env
+        self.foot_site = [sensor[f"{side}-foot-pos"] for side in ("left", "right")]
+        self.contact_site = [sensor[f"{side}-foot-contact"] for side in ("left", "right")]
+
+    def positions(self) -> np.ndarray:
+        """World sole positions (N, 2, 3) [m]."""
+        return np.stack([self.env.physics.sensordata[:, site] for site in self.foot_site], axis=1)
+
+    def in_contact(self) -> np.ndarray:
+        """Feet whose net terrain force exceeds the contact threshold (N, 2)."""
+        data = self.env.physics.sensordata
+        force = np.stack([np.linalg.norm(data[:, site][:, 1:], axis=-1) for site in self.contact_site], axis=1)
+        return force > self.env.config.rewards.contact_threshold_n
+
+    def into_heading(self, delta_xy: np.ndarray) -> np.ndarray:
+        """Per-foot world xy vectors (N, 2, 2) rotated by minus each pelvis's yaw from its qpos quaternion."""
+        w, x, y, z = self.env.physics.qpos[:, 3:7].T
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))[:, None]
+        return np.stack([np.cos(yaw) * delta_xy[..., 0] + np.sin(yaw) * delta_xy[..., 1],
+                         -np.sin(yaw) * delta_xy[..., 0] + np.cos(yaw) * delta_xy[..., 1]], axis=-1)
+
+
+def four_walking_commands_env(**weights: float) -> tuple[CassieEnv, np.ndarray, MujocoFeet]:
     """4 envs that never fall, paid only the given reward terms, with fixed xy commands: the env, its
-    xy commands [m/s], and the sensordata slices of each foot's sole position and contact force."""
+    xy commands [m/s], and its feet read from MuJoCo."""
     only = {name: 0.0 for name in RewardConfig.TERMS} | weights
     env = small_env(
         num_envs=4, rewards=RewardConfig(**only), commands=CommandConfig(resample_during_episode=False), min_pelvis_height_m=0.0
     )
     env.commands[:] = torch.tensor([[-0.5, 0.0, 0.0], [0.0, 0.6, 0.0], [0.8, 0.0, 0.0], [0.6, -0.3, 0.0]])
-    sensor = env.cassie.indices.sensor
-    foot_site = [sensor[f"{side}-foot-pos"] for side in ("left", "right")]
-    contact_site = [sensor[f"{side}-foot-contact"] for side in ("left", "right")]
-    return env, env.commands.numpy()[:, :2], foot_site, contact_site
+    return env, env.commands.numpy()[:, :2], MujocoFeet(env)
 
 
 def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_in_mujoco():
-    env, command, foot_site, contact_site = four_walking_commands_env(swing_progress=1.0)
-    positions = lambda: np.stack([env.physics.sensordata[:, site] for site in foot_site], axis=1)  # noqa: E731
-    anchor, was_in_contact = positions(), np.ones((4, 2), bool)
+    env, command, feet = four_walking_commands_env(swing_progress=1.0)
+    anchor, was_in_contact = feet.positions(), np.ones((4, 2), bool)
     generator, touch_downs = torch.Generator().manual_seed(0), 0
     for _ in range(60):
         _, reward, done, _ = env.step(0.6 * torch.randn(4, 10, generator=generator))
         assert not done.any()
-        now = positions()
-        force = np.stack([np.linalg.norm(env.physics.sensordata[:, site][:, 1:], axis=-1) for site in contact_site], axis=1)
-        in_contact = force > env.config.rewards.contact_threshold_n
-        w, x, y, z = env.physics.qpos[:, 3:7].T
-        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        delta = now[..., :2] - anchor[..., :2]
-        heading = np.stack([np.cos(yaw)[:, None] * delta[..., 0] + np.sin(yaw)[:, None] * delta[..., 1],
-                            -np.sin(yaw)[:, None] * delta[..., 0] + np.cos(yaw)[:, None] * delta[..., 1]], axis=-1)
+        now, in_contact = feet.positions(), feet.in_contact()
+        heading = feet.into_heading(now[..., :2] - anchor[..., :2])
         stride = (command**2).sum(-1) * env.config.gait_period_steps * env.policy_dt_s
         fraction = np.clip((heading * command[:, None]).sum(-1) / stride[:, None], -1.0, 1.0)
         first_contact = in_contact & ~was_in_contact
@@ -206,27 +224,18 @@ def test_swing_progress_pays_each_touch_down_for_the_distance_its_swing_covered_
 
 
 def test_foot_placement_and_pelvis_height_against_mujoco_feet_and_pelvis():
-    env, command, foot_site, contact_site = four_walking_commands_env(foot_placement=1.0, pelvis_height=0.5)
-
-    def feet_in_heading_frame():
-        qpos = env.physics.qpos
-        w, x, y, z = qpos[:, 3:7].T
-        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        delta = np.stack([env.physics.sensordata[:, site] for site in foot_site], axis=1)[..., :2] - qpos[:, None, :2]
-        return np.stack([np.cos(yaw)[:, None] * delta[..., 0] + np.sin(yaw)[:, None] * delta[..., 1],
-                         -np.sin(yaw)[:, None] * delta[..., 0] + np.cos(yaw)[:, None] * delta[..., 1]], axis=-1)
-
-    home = feet_in_heading_frame()  # the freshly reset standing pose
+    env, command, feet = four_walking_commands_env(foot_placement=1.0, pelvis_height=0.5)
+    feet_from_pelvis = lambda: feet.into_heading(feet.positions()[..., :2] - env.physics.qpos[:, None, :2])  # noqa: E731
+    home = feet_from_pelvis()  # the freshly reset standing pose
     was_in_contact = np.ones((4, 2), bool)
     generator, touch_downs = torch.Generator().manual_seed(1), 0
     for _ in range(60):
         _, reward, done, _ = env.step(0.6 * torch.randn(4, 10, generator=generator))
         assert not done.any()
-        force = np.stack([np.linalg.norm(env.physics.sensordata[:, site][:, 1:], axis=-1) for site in contact_site], axis=1)
-        in_contact = force > env.config.rewards.contact_threshold_n
+        in_contact = feet.in_contact()
         first_contact = in_contact & ~was_in_contact
         half_stance_s = 0.5 * env.config.stance_ratio * env.config.gait_period_steps * env.policy_dt_s
-        along_s = ((feet_in_heading_frame() - home) * command[:, None]).sum(-1) / (command**2).sum(-1)[:, None]
+        along_s = ((feet_from_pelvis() - home) * command[:, None]).sum(-1) / (command**2).sum(-1)[:, None]
         placement = (np.clip(along_s / half_stance_s, -1.0, 1.0) * first_contact).sum(-1)
         below_m = np.clip(0.9 - env.physics.qpos[:, 2], 0.0, None)  # flat ground at z = 0
         np.testing.assert_allclose(reward.numpy(), placement + 0.5 * np.exp(-((below_m / 0.1) ** 2)), atol=1e-4)

@@ -24,6 +24,11 @@ def cassie():
     return CassieModel()
 
 
+def sole_capsule(model: mujoco.MjModel, body: int) -> int:
+    """The collision capsule of a foot body: the sole the foot sites copy."""
+    return next(g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE)
+
+
 @pytest.fixture(scope="module")
 def original():
     path = Path(mujoco_menagerie.get("agility_cassie").path()) / "cassie.xml"
@@ -139,7 +144,7 @@ def test_foot_sensors_against_mujoco_contacts_and_geometry(cassie):
         reading = data.sensordata[sensor[f"{side}-foot-contact"]]
         assert reading[0] >= 1
         np.testing.assert_allclose(np.linalg.norm(reading[1:4]), np.linalg.norm(total), rtol=1e-6)
-        capsule = next(g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE)
+        capsule = sole_capsule(model, body)
         np.testing.assert_allclose(data.sensordata[sensor[f"{side}-foot-axis"]], data.geom_xmat[capsule].reshape(3, 3)[:, 2], atol=1e-9)
         np.testing.assert_allclose(data.sensordata[sensor[f"{side}-foot-pos"]], data.geom_xpos[capsule], atol=1e-9)
 
@@ -152,7 +157,7 @@ def test_home_foot_offsets_are_the_sole_capsules_under_the_hips_in_the_pelvis_fr
     pelvis_rotation = np.zeros(9)
     mujoco.mju_quat2Mat(pelvis_rotation, data.qpos[3:7])
     for side, body, offset in zip(("left", "right"), cassie.indices.foot_bodies, cassie.home_foot_offsets_m):
-        capsule = next(g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE)
+        capsule = sole_capsule(model, body)
         np.testing.assert_allclose(offset, pelvis_rotation.reshape(3, 3).T @ (data.geom_xpos[capsule] - data.qpos[:3]), atol=1e-9)
     left, right = cassie.home_foot_offsets_m
     np.testing.assert_allclose(left * [1, -1, 1], right, atol=1e-6)  # a symmetric stance

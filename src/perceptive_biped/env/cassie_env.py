@@ -22,6 +22,7 @@ generators and curriculum of the next issue will call it at reset).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import torch
@@ -101,6 +102,12 @@ class CassieState:
     def per_foot_in_heading(self, world: torch.Tensor) -> torch.Tensor:
         """Rotate per-foot world vectors (N, 2, 3) into each env's heading frame (same units)."""
         return rotate_into_heading(world, self.yaw[:, None].expand(-1, 2))
+
+    @functools.cached_property
+    def feet_from_pelvis(self) -> torch.Tensor:
+        """Each foot sole's position minus the pelvis's, in the heading frame (N, 2, 3) [m]; the reward
+        and the privileged observation both read it, so it is rotated once per step."""
+        return self.per_foot_in_heading(self.foot_pos - self.base_pos[:, None])
 
 
 class CassieEnv:
@@ -249,7 +256,7 @@ class CassieEnv:
             failed=failed,
             swing_displacement=state.per_foot_in_heading(state.foot_pos - self.foot_anchor),
             gait_period_s=cfg.gait_period_steps * self.policy_dt_s,
-            foot_offset=state.per_foot_in_heading(state.foot_pos - state.base_pos[:, None]) - self._home_foot_offset,
+            foot_offset=state.feet_from_pelvis - self._home_foot_offset,
             pelvis_height=state.pelvis_height,
             stance_s=cfg.stance_ratio * cfg.gait_period_steps * self.policy_dt_s,
         )
@@ -500,14 +507,13 @@ class CassieEnv:
     def _observe_privileged(self) -> torch.Tensor:
         s = self.state
         foot_vel = s.per_foot_in_heading(s.foot_lin_vel)
-        foot_rel = s.per_foot_in_heading(s.foot_pos - s.base_pos[:, None])
         return torch.cat(
             (
                 rotate_into_heading(s.base_lin_vel_world, s.yaw),
                 s.pelvis_height[:, None],
                 s.foot_force.reshape(self.num_envs, 6),
                 foot_vel.reshape(self.num_envs, 6),
-                foot_rel.reshape(self.num_envs, 6),
+                s.feet_from_pelvis.reshape(self.num_envs, 6),
                 self.randomization_factors,
             ),
             dim=-1,
