@@ -16,7 +16,7 @@ import torch
 
 pytest.importorskip("mujoco_warp")
 
-from perceptive_biped.env import CassieEnv, EnvConfig  # noqa: E402
+from perceptive_biped.env import PROPRIOCEPTION_LAYOUT, CassieEnv, EnvConfig  # noqa: E402
 from perceptive_biped.robot import CassieModel, CassieModelConfig  # noqa: E402
 from perceptive_biped.sim import BatchedPhysics  # noqa: E402
 from perceptive_biped.sim.warp_backend import TileLayout, WarpPhysics, warp_device  # noqa: E402
@@ -89,6 +89,14 @@ def test_per_env_parameters_terrain_and_divergence_are_isolated(cassie):
         physics.set_heights(np.array([0]), np.full((1, *physics.field_shape), 9.0))
 
 
+def proprioception_blocks() -> dict[str, list[int]]:
+    """Column indices of each named block of the proprioception, from the env's layout."""
+    blocks, start = {}, 0
+    for name, size, _ in PROPRIOCEPTION_LAYOUT:
+        blocks[name], start = list(range(start, start + size)), start + size
+    return blocks
+
+
 def test_env_on_warp_matches_the_env_on_c_mujoco():
     base = EnvConfig(
         num_envs=3,
@@ -110,7 +118,15 @@ def test_env_on_warp_matches_the_env_on_c_mujoco():
         return_w, return_c = return_w + reward_w, return_c + reward_c
     assert ((return_w - return_c).abs() / return_c).max() < 0.03
     assert (obs_w["heights"] - obs_c["heights"]).abs().max() < 0.05
-    assert (obs_w["proprioception"] - obs_c["proprioception"]).abs().max() < 0.25
+    # Contacts make 40 random-action steps mildly chaotic, and Warp's CPU code generation differs
+    # between machines, so velocities are bounded relative to their size and positions tightly.
+    # Measured on this project's dev machine: 0.0145 rad and 0.16 of the RMS velocity.
+    blocks = proprioception_blocks()
+    gap = (obs_w["proprioception"] - obs_c["proprioception"]).abs()
+    positions, velocities = blocks["motor_pos"] + blocks["joint_pos"], blocks["motor_vel"] + blocks["joint_vel"]
+    assert gap[:, positions].max() < 0.06
+    assert gap[:, velocities].max() < 0.5 * obs_c["proprioception"][:, velocities].pow(2).mean().sqrt()
+    assert gap[:, blocks["pelvis_quat_heading"]].max() < 0.05
 
 
 def test_unavailable_device_or_package_gives_a_clear_error(monkeypatch):
