@@ -584,13 +584,16 @@ class ReportArgs:
     tag: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """Label per --from directory (give one for each, in order), appended to its policy names so
     that evaluations of the same policies at two training stages sit side by side."""
+    replace: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """Policy name (after tagging) whose rows come from the last --from directory that holds it,
+    replacing those in earlier ones: splice a re-evaluated policy into an old report; repeatable."""
     out: Path = Path("evaluation")
     """Report directory (merged JSON, CSV and figures are rewritten here when merging)."""
 
 
 def run_report(args: ReportArgs) -> Path:
     """Write ``out/report.md`` from the experiments found in the ``--from`` directories."""
-    from perceptive_biped.evaluation.experiments import load_results, merge_results, tag_policies, write_outputs
+    from perceptive_biped.evaluation.experiments import drop_policies, load_results, merge_results, policies_in, tag_policies, write_outputs
     from perceptive_biped.evaluation.report import write_report
 
     sources = args.from_ or (args.out,)
@@ -606,6 +609,12 @@ def run_report(args: ReportArgs) -> Path:
             if not found:
                 raise SystemExit(f"{source}: no <experiment>.json files found; run `perceptive-biped evaluate --out {source}` first")
             parts.append(tag_policies(found, args.tag[k]) if args.tag else found)
+        if args.replace:
+            held = set().union(*(policies_in(part) for part in parts))
+            if missing := sorted(set(args.replace) - held):
+                raise ValueError(f"--replace {missing}: no --from directory holds that policy; they hold {sorted(held)}")
+            later = [set().union(*(policies_in(p) for p in parts[k + 1 :])) for k in range(len(parts))]
+            parts = [drop_policies(part, set(args.replace) & policies_in(part) & later[k]) for k, part in enumerate(parts)]
         results = merge_results(parts)
     except ValueError as err:
         raise SystemExit(str(err)) from None

@@ -140,6 +140,32 @@ def test_report_merges_separate_runs_side_by_side(tmp_path):
         run_report(ReportArgs(from_=(tmp_path / "nothing",), out=tmp_path / "again"))
 
 
+def test_replace_splices_a_re_evaluated_policy_into_a_merged_report(tmp_path):
+    from perceptive_biped.cli import ReportArgs, run_report
+    from perceptive_biped.evaluation.experiments import drop_policies
+
+    write_outputs(run_experiment("step", [load_eval_policy("zero"), load_eval_policy("random")], episodes=2), tmp_path / "old")
+    new_zero = run_experiment("step", [load_eval_policy("zero")], episodes=2, seed=5)
+    new_zero["seed"] = 0  # stands in for a re-run of the same seed whose rows differ
+    write_outputs(new_zero, tmp_path / "new")
+    old_text = (tmp_path / "old" / "step.json").read_text()
+    run_report(ReportArgs(from_=(tmp_path / "old", tmp_path / "new"), replace=("zero",), out=tmp_path / "merged"))
+    assert (tmp_path / "old" / "step.json").read_text() == old_text  # the sources are untouched
+    merged = json.loads((tmp_path / "merged" / "step.json").read_text())["results"]
+    old = json.loads((tmp_path / "old" / "step.json").read_text())["results"]
+    assert [r for r in merged if r["policy"] == "random"] == [r for r in old if r["policy"] == "random"]
+    assert [r for r in merged if r["policy"] == "zero"] == json.loads(json.dumps(new_zero["results"]))
+    with pytest.raises(SystemExit, match=r"policy \['zero'\] appears in more than one run"):
+        run_report(ReportArgs(from_=(tmp_path / "old", tmp_path / "new"), out=tmp_path / "again"))
+    with pytest.raises(SystemExit, match=r"--replace \['walker'\]: no --from directory holds that policy; they hold \['random', 'zero'\]"):
+        run_report(ReportArgs(from_=(tmp_path / "old", tmp_path / "new"), replace=("walker",), out=tmp_path / "again"))
+    only_random = drop_policies(json.loads(json.dumps({"step": {"results": old}})), {"zero"})
+    assert {r["policy"] for r in only_random["step"]["results"]} == {"random"}
+    assert drop_policies({"step": {"results": [r for r in old if r["policy"] == "zero"]}}, {"zero"}) == {}
+    with pytest.raises(ValueError, match=r"cannot drop \['x'\]"):
+        drop_policies({"step": {"results": old}}, {"x"})
+
+
 def test_headline_table_reads_the_papers_figures_from_the_rows():
     from perceptive_biped.evaluation.report import headline_table
 

@@ -103,6 +103,31 @@ def tag_policies(results: dict[str, dict], tag: str) -> dict[str, dict]:
     return tagged
 
 
+def policies_in(results: dict[str, dict]) -> set[str]:
+    """Policy names with rows or denoise entries in ``results``."""
+    names = {row["policy"] for result in results.values() for row in result["results"]}
+    return names | {policy for result in results.values() for policy in result.get("denoise", {})}
+
+
+def drop_policies(results: dict[str, dict], policies: set[str]) -> dict[str, dict]:
+    """A copy of ``results`` without the rows and denoise entries of ``policies``, so that a
+    re-evaluated policy can replace its old rows in a merged report; experiments left with no
+    rows are left out. Raises ValueError naming a policy that no experiment holds."""
+    present = policies_in(results)
+    missing = sorted(set(policies) - present)
+    if missing:
+        raise ValueError(f"cannot drop {missing}: not in these results, which hold {sorted(present)}")
+    kept = {}
+    for name, result in results.items():
+        result = copy.deepcopy(result)
+        result["results"] = [row for row in result["results"] if row["policy"] not in policies]
+        if result.get("denoise"):
+            result["denoise"] = {p: data for p, data in result["denoise"].items() if p not in policies}
+        if result["results"] or result.get("denoise"):
+            kept[name] = result
+    return kept
+
+
 def load_results(out_dir: Path) -> dict[str, dict]:
     """Experiment results written by :func:`write_outputs` in ``out_dir`` (``<experiment>.json``),
     in suite order; experiments without a file are skipped."""
