@@ -584,6 +584,9 @@ class ReportArgs:
     tag: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """Label per --from directory (give one for each, in order), appended to its policy names so
     that evaluations of the same policies at two training stages sit side by side."""
+    rename: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
+    """``OLD=NEW``: rename policy OLD (named after its checkpoint directory, e.g. ``steps_001205248``)
+    to NEW in every --from directory before merging; repeatable."""
     replace: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """Policy name (after tagging) whose rows come from the last --from directory that holds it,
     replacing those in earlier ones: splice a re-evaluated policy into an old report; repeatable."""
@@ -593,7 +596,15 @@ class ReportArgs:
 
 def run_report(args: ReportArgs) -> Path:
     """Write ``out/report.md`` from the experiments found in the ``--from`` directories."""
-    from perceptive_biped.evaluation.experiments import drop_policies, load_results, merge_results, policies_in, tag_policies, write_outputs
+    from perceptive_biped.evaluation.experiments import (
+        drop_policies,
+        load_results,
+        merge_results,
+        policies_in,
+        rename_policies,
+        tag_policies,
+        write_outputs,
+    )
     from perceptive_biped.evaluation.report import write_report
 
     sources = args.from_ or (args.out,)
@@ -609,6 +620,14 @@ def run_report(args: ReportArgs) -> Path:
             if not found:
                 raise SystemExit(f"{source}: no <experiment>.json files found; run `perceptive-biped evaluate --out {source}` first")
             parts.append(tag_policies(found, args.tag[k]) if args.tag else found)
+        if args.rename:
+            pairs = [entry.split("=") for entry in args.rename]
+            if bad := [entry for entry, pair in zip(args.rename, pairs) if len(pair) != 2 or not all(name.strip() for name in pair)]:
+                raise ValueError(f"--rename {bad}: give OLD=NEW, e.g. steps_001205248=student")
+            names = dict(pairs)
+            if missing := sorted(set(names) - set().union(*(policies_in(part) for part in parts))):
+                raise ValueError(f"--rename {missing}: no --from directory holds that policy")
+            parts = [rename_policies(part, names) for part in parts]
         if args.replace:
             held = set().union(*(policies_in(part) for part in parts))
             if missing := sorted(set(args.replace) - held):

@@ -140,7 +140,7 @@ def test_report_merges_separate_runs_side_by_side(tmp_path):
         run_report(ReportArgs(from_=(tmp_path / "nothing",), out=tmp_path / "again"))
 
 
-def test_replace_splices_a_re_evaluated_policy_into_a_merged_report(tmp_path):
+def test_replace_and_rename_splice_a_re_evaluated_policy_into_a_merged_report(tmp_path):
     from perceptive_biped.cli import ReportArgs, run_report
     from perceptive_biped.evaluation.experiments import drop_policies
 
@@ -157,6 +157,12 @@ def test_replace_splices_a_re_evaluated_policy_into_a_merged_report(tmp_path):
     assert [r for r in merged if r["policy"] == "zero"] == json.loads(json.dumps(new_zero["results"]))
     with pytest.raises(SystemExit, match=r"policy \['zero'\] appears in more than one run"):
         run_report(ReportArgs(from_=(tmp_path / "old", tmp_path / "new"), out=tmp_path / "again"))
+    renamed = run_report(ReportArgs(from_=(tmp_path / "new",), rename=("zero=student",), out=tmp_path / "renamed"))
+    assert {r["policy"] for r in json.loads((tmp_path / "renamed" / "step.json").read_text())["results"]} == {"student"}
+    assert "| student |" in renamed.read_text()
+    for bad in ("zero", "zero=", "walker=student"):
+        with pytest.raises(SystemExit, match=r"--rename \["):
+            run_report(ReportArgs(from_=(tmp_path / "new",), rename=(bad,), out=tmp_path / "again"))
     with pytest.raises(SystemExit, match=r"--replace \['walker'\]: no --from directory holds that policy; they hold \['random', 'zero'\]"):
         run_report(ReportArgs(from_=(tmp_path / "old", tmp_path / "new"), replace=("walker",), out=tmp_path / "again"))
     only_random = drop_policies(json.loads(json.dumps({"step": {"results": old}})), {"zero"})

@@ -88,19 +88,25 @@ def merge_results(parts: list[dict[str, dict]]) -> dict[str, dict]:
     return {name: merged[name] for name in EXPERIMENTS if name in merged}
 
 
+def rename_policies(results: dict[str, dict], names: dict[str, str]) -> dict[str, dict]:
+    """A copy of ``results`` with each policy in ``names`` renamed to its value (rows and denoise
+    entries); other policies keep their names."""
+    renamed = copy.deepcopy(results)
+    for result in renamed.values():
+        for row in result["results"]:
+            row["policy"] = names.get(row["policy"], row["policy"])
+        if result.get("denoise"):
+            result["denoise"] = {names.get(policy, policy): data for policy, data in result["denoise"].items()}
+    return renamed
+
+
 def tag_policies(results: dict[str, dict], tag: str) -> dict[str, dict]:
     """A copy of ``results`` with every policy renamed ``"<policy> <tag>"`` (rows and denoise
     entries), so that two evaluations of the same policy names — say two training stages — can be
     merged side by side. Raises ValueError for an empty or blank tag."""
     if not tag.strip():
         raise ValueError(f"tag {tag!r} is empty; give a short label such as '2.44M'")
-    tagged = copy.deepcopy(results)
-    for result in tagged.values():
-        for row in result["results"]:
-            row["policy"] = f"{row['policy']} {tag}"
-        if result.get("denoise"):
-            result["denoise"] = {f"{policy} {tag}": data for policy, data in result["denoise"].items()}
-    return tagged
+    return rename_policies(results, {policy: f"{policy} {tag}" for policy in policies_in(results)})
 
 
 def policies_in(results: dict[str, dict]) -> set[str]:
