@@ -158,6 +158,15 @@ def test_dagger_starts_from_a_distilled_student_and_releases(tmp_path, tiny_teac
         with open(shipped / "progress.csv") as handle:
             assert [int(r["env_steps"]) for r in csv.DictReader(handle)] == [40, 80]
         assert (shipped / "training_curves.png").stat().st_size > 0
+        assert info["teacher"] == str(teacher) and info["teacher_env_steps"] == json.loads((teacher / "config.json").read_text())["env_steps"]
+        assert "init_from_release" not in info  # the warm start was a checkpoint, not a release
+        # a DAgger student from a shipped student and a shipped teacher names where both came from
+        shipped_teacher = release(teacher, tmp_path / "shipped_teacher")
+        again = DaggerTrainer(shipped_teacher, tmp_path / "dagger2", dataclasses.replace(config, total_steps=40), num_threads=1, init_from=shipped)
+        again.train(progress=False)
+        info2 = json.loads((release(tmp_path / "dagger2" / "checkpoints" / "steps_000000040", tmp_path / "shipped") / "release.json").read_text())
+        assert info2["teacher"] == str(teacher) and info2["teacher_release"] == str(shipped_teacher)
+        assert info2["init_from_release"] == info and info2["init_from"]["path"] == str(shipped)
 
 
 def test_dagger_rejects_bad_starts_and_configs(tmp_path, tiny_teacher):

@@ -7,7 +7,8 @@
 * ``policy.onnx`` + ``metadata.json`` — the deployment export;
 * ``progress.csv`` + ``training_curves.png`` — the run's curve up to the released checkpoint
   (rows a killed and resumed run logged twice are kept once, the later one);
-* ``release.json`` — source checkpoint, training steps, wall time and the warm start it came from.
+* ``release.json`` — source checkpoint, training steps, wall time, the warm start it came from
+  (with that start's own ``release.json`` when it was a shipped student) and a student's teacher.
 
 Each file is written to a temporary directory first and the directory renamed into place.
 """
@@ -61,6 +62,17 @@ def steps_before_counter(init_from: dict | None) -> int | None:
     return steps
 
 
+def _teacher_provenance(teacher: Path) -> dict:
+    """``teacher`` (the training checkpoint a shipped teacher came from, where ``teacher`` is a
+    release directory), ``teacher_release`` and ``teacher_env_steps`` of a DAgger student's teacher."""
+    if (teacher / "release.json").exists():
+        shipped = json.loads((teacher / "release.json").read_text())
+        return {"teacher": shipped["source"], "teacher_release": str(teacher), "teacher_env_steps": shipped.get("env_steps")}
+    config = teacher / ckpt.CONFIG_FILE
+    env_steps = json.loads(config.read_text()).get("env_steps") if config.exists() else None
+    return {"teacher": str(teacher), "teacher_env_steps": env_steps}
+
+
 def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
     """Write the shipped-policy directory ``out`` for ``checkpoint`` (see the module docstring)."""
     from perceptive_biped.policies.export import export_checkpoint
@@ -87,6 +99,11 @@ def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
             metadata = dataset.get("metadata", {})
             info["teacher"], info["teacher_env_steps"] = metadata.get("teacher"), metadata.get("teacher_env_steps")
             info["dataset_steps"] = sum(shard["steps"] * shard["envs"] for shard in dataset["shards"])
+    if student and config.get("teacher"):
+        info.update(_teacher_provenance(Path(config["teacher"])))
+    if student and info["init_from"] and (Path(info["init_from"]["path"]) / "release.json").exists():
+        # a warm start from a shipped student: keep its record, as the release directory may be replaced by this one
+        info["init_from_release"] = json.loads((Path(info["init_from"]["path"]) / "release.json").read_text())
     state_json = checkpoint / ckpt.STATE_DIR / "state.json"
     if state_json.exists():
         info["wall_s"] = json.loads(state_json.read_text()).get("wall_s")
