@@ -83,5 +83,10 @@ def test_student_release_matches_its_onnx_and_names_its_teacher():
     release, teacher = release_of("student"), release_of("teacher")
     # Distilled from the checkpoint the shipped teacher was released from.
     assert release["kind"] == "student" and release["teacher"] == teacher["source"] and release["teacher_env_steps"] == teacher["env_steps"]
-    epochs = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
-    assert epochs == list(range(1, config["epoch"] + 1)) and (directory / "training_curves.png").stat().st_size > 10_000
+    counts = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
+    if config["epoch"] is not None:  # dataset distillation: one row per epoch
+        assert counts == list(range(1, config["epoch"] + 1))
+    else:  # DAgger: one row per update, up to the released env step, from a student of the same teacher
+        assert counts == sorted(set(counts)) and counts[-1] == config["env_steps"] == release["env_steps"]
+        assert release["init_from_release"]["teacher"] == teacher["source"]
+    assert (directory / "training_curves.png").stat().st_size > 10_000

@@ -49,3 +49,8 @@ def test_steps_before_counter_adds_warm_starts_but_not_forks(tmp_path):
     assert steps_before_counter(record) == 100 and record["init_from"] == flat
     # a warm start recorded before chains were kept counts its own steps, as releases always did
     assert steps_before_counter({"path": str(tmp_path / "gone"), "env_steps": 55, "iteration": 3}) == 55
+    # a release that replaced its own warm start's directory names itself: the chain is broken, not endless
+    (tmp_path / "shipped").mkdir()
+    itself = {"path": str(tmp_path / "shipped"), "env_steps": 80}
+    (tmp_path / "shipped" / ckpt.CONFIG_FILE).write_text(json.dumps({"init_from": itself}))
+    assert steps_before_counter(dict(itself)) is None

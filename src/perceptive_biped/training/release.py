@@ -44,11 +44,15 @@ def steps_before_counter(init_from: dict | None) -> int | None:
     source's own warm start is not. Records written before chains were kept are completed, in
     place, from the source checkpoint's ``config.json`` when it is still on disk. Returns 0 without
     a warm start and None where the chain is broken: a fork whose source history is unknown, or a
-    source without an env-step count (a dataset-distilled student).
+    source without an env-step count (a dataset-distilled student), or a chain that reads the
+    same ``config.json`` twice (a release that replaced the directory it was warm-started from).
     """
-    steps, record = 0, init_from
+    steps, record, read = 0, init_from, set()
     while record is not None:
         if "init_from" not in record:
+            if record["path"] in read:
+                return None
+            read.add(record["path"])
             source_config = Path(record["path"]) / ckpt.CONFIG_FILE
             if source_config.exists():
                 record["init_from"] = json.loads(source_config.read_text()).get("init_from")
