@@ -588,8 +588,9 @@ class ReportArgs:
     """``OLD=NEW``: rename policy OLD (named after its checkpoint directory, e.g. ``steps_001205248``)
     to NEW in every --from directory before merging; repeatable."""
     replace: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
-    """Policy name (after tagging) whose rows come from the last --from directory that holds it,
-    replacing those in earlier ones: splice a re-evaluated policy into an old report; repeatable."""
+    """Policy name (after tagging and renaming) whose rows, per experiment, come from the last
+    --from directory that holds it in that experiment, replacing those in earlier ones: splice a
+    re-evaluated policy into an old report; repeatable."""
     out: Path = Path("evaluation")
     """Report directory (merged JSON, CSV and figures are rewritten here when merging)."""
 
@@ -597,11 +598,11 @@ class ReportArgs:
 def run_report(args: ReportArgs) -> Path:
     """Write ``out/report.md`` from the experiments found in the ``--from`` directories."""
     from perceptive_biped.evaluation.experiments import (
-        drop_policies,
         load_results,
         merge_results,
         policies_in,
         rename_policies,
+        replace_policies,
         tag_policies,
         write_outputs,
     )
@@ -632,8 +633,7 @@ def run_report(args: ReportArgs) -> Path:
             held = set().union(*(policies_in(part) for part in parts))
             if missing := sorted(set(args.replace) - held):
                 raise ValueError(f"--replace {missing}: no --from directory holds that policy; they hold {sorted(held)}")
-            later = [set().union(*(policies_in(p) for p in parts[k + 1 :])) for k in range(len(parts))]
-            parts = [drop_policies(part, set(args.replace) & policies_in(part) & later[k]) for k, part in enumerate(parts)]
+            parts = replace_policies(parts, set(args.replace))
         results = merge_results(parts)
     except ValueError as err:
         raise SystemExit(str(err)) from None

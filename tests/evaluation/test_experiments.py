@@ -144,17 +144,24 @@ def test_replace_and_rename_splice_a_re_evaluated_policy_into_a_merged_report(tm
     from perceptive_biped.cli import ReportArgs, run_report
     from perceptive_biped.evaluation.experiments import drop_policies
 
-    write_outputs(run_experiment("step", [load_eval_policy("zero"), load_eval_policy("random")], episodes=2), tmp_path / "old")
+    both = [load_eval_policy("zero"), load_eval_policy("random")]
+    for name in ("step", "terrain"):
+        write_outputs(run_experiment(name, both, episodes=2), tmp_path / "old")
     new_zero = run_experiment("step", [load_eval_policy("zero")], episodes=2, seed=5)
     new_zero["seed"] = 0  # stands in for a re-run of the same seed whose rows differ
     write_outputs(new_zero, tmp_path / "new")
+    # the re-evaluation is split by experiment: its terrain run is another directory
+    write_outputs(json.loads((tmp_path / "old" / "terrain.json").read_text()), tmp_path / "new_terrain")
     old_text = (tmp_path / "old" / "step.json").read_text()
-    run_report(ReportArgs(from_=(tmp_path / "old", tmp_path / "new"), replace=("zero",), out=tmp_path / "merged"))
+    sources = (tmp_path / "old", tmp_path / "new", tmp_path / "new_terrain")
+    run_report(ReportArgs(from_=sources, replace=("zero", "random"), out=tmp_path / "merged"))
     assert (tmp_path / "old" / "step.json").read_text() == old_text  # the sources are untouched
     merged = json.loads((tmp_path / "merged" / "step.json").read_text())["results"]
     old = json.loads((tmp_path / "old" / "step.json").read_text())["results"]
     assert [r for r in merged if r["policy"] == "random"] == [r for r in old if r["policy"] == "random"]
     assert [r for r in merged if r["policy"] == "zero"] == json.loads(json.dumps(new_zero["results"]))
+    terrain = json.loads((tmp_path / "merged" / "terrain.json").read_text())["results"]
+    assert terrain == json.loads((tmp_path / "old" / "terrain.json").read_text())["results"]  # one copy of each row
     with pytest.raises(SystemExit, match=r"policy \['zero'\] appears in more than one run"):
         run_report(ReportArgs(from_=(tmp_path / "old", tmp_path / "new"), out=tmp_path / "again"))
     renamed = run_report(ReportArgs(from_=(tmp_path / "new",), rename=("zero=student",), out=tmp_path / "renamed"))

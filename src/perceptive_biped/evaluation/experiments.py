@@ -88,6 +88,20 @@ def merge_results(parts: list[dict[str, dict]]) -> dict[str, dict]:
     return {name: merged[name] for name in EXPERIMENTS if name in merged}
 
 
+def replace_policies(parts: list[dict[str, dict]], policies: set[str]) -> list[dict[str, dict]]:
+    """Copies of ``parts`` (results of separate ``evaluate`` runs, in order) in which each policy
+    in ``policies`` keeps, per experiment, only the rows of the last part holding it in that
+    experiment: a re-evaluated policy, split over runs by experiment, replaces its old rows."""
+    replaced = []
+    for k, part in enumerate(parts):
+        kept = {}
+        for name, result in part.items():
+            later = set().union(*(policies_in({name: other[name]}) for other in parts[k + 1 :] if name in other))
+            kept.update(drop_policies({name: result}, set(policies) & policies_in({name: result}) & later))
+        replaced.append(kept)
+    return replaced
+
+
 def rename_policies(results: dict[str, dict], names: dict[str, str]) -> dict[str, dict]:
     """A copy of ``results`` with each policy in ``names`` renamed to its value (rows and denoise
     entries); other policies keep their names."""
