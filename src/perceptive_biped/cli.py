@@ -621,18 +621,21 @@ def run_report(args: ReportArgs) -> Path:
             if not found:
                 raise SystemExit(f"{source}: no <experiment>.json files found; run `perceptive-biped evaluate --out {source}` first")
             parts.append(tag_policies(found, args.tag[k]) if args.tag else found)
+
+        def held() -> set[str]:
+            return set().union(*(policies_in(part) for part in parts))
+
         if args.rename:
             pairs = [entry.split("=") for entry in args.rename]
             if bad := [entry for entry, pair in zip(args.rename, pairs) if len(pair) != 2 or not all(name.strip() for name in pair)]:
                 raise ValueError(f"--rename {bad}: give OLD=NEW, e.g. steps_001205248=student")
             names = dict(pairs)
-            if missing := sorted(set(names) - set().union(*(policies_in(part) for part in parts))):
+            if missing := sorted(set(names) - held()):
                 raise ValueError(f"--rename {missing}: no --from directory holds that policy")
             parts = [rename_policies(part, names) for part in parts]
         if args.replace:
-            held = set().union(*(policies_in(part) for part in parts))
-            if missing := sorted(set(args.replace) - held):
-                raise ValueError(f"--replace {missing}: no --from directory holds that policy; they hold {sorted(held)}")
+            if missing := sorted(set(args.replace) - held()):
+                raise ValueError(f"--replace {missing}: no --from directory holds that policy; they hold {sorted(held())}")
             parts = replace_policies(parts, set(args.replace))
         results = merge_results(parts)
     except ValueError as err:
