@@ -288,6 +288,8 @@ class CollectArgs:
     """Physics: mujoco (C, CPU threads) or warp (MuJoCo Warp; with --device cuda)."""
     device: str = "cpu"
     """Torch device of the envs and the teacher."""
+    gaps_weight: float = 0.0
+    """Sampling weight of gaps (trenches) beside the six student terrains at 1 each (0 = the paper's mix)."""
 
 
 def run_collect(args: CollectArgs) -> dict:
@@ -304,6 +306,7 @@ def run_collect(args: CollectArgs) -> dict:
         num_threads=args.threads,
         sim_backend=args.sim_backend,
         device=args.device,
+        gaps_weight=args.gaps_weight,
     )
     print(json.dumps(written))
     return written

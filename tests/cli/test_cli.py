@@ -81,11 +81,15 @@ def test_train_throughput_benchmark_prints_json():
 
 def test_collect_and_train_student_commands(tmp_path, tiny_teacher):
     from perceptive_biped.cli import CollectArgs, run_collect, run_train_student
+    from perceptive_biped.training.dataset import EpisodeDataset
 
     teacher = tiny_teacher()
     assert run_collect(CollectArgs(teacher=teacher, out=tmp_path / "data", steps=64, num_envs=2, threads=1)) == {"train": 64, "test": 14}
     rows = run_train_student(["--data", str(tmp_path / "data"), "--run-dir", str(tmp_path / "s"), "--config.epochs", "2", "--no-progress"])
     assert rows[-1]["epoch"] == 2
+    assert dict(EpisodeDataset(tmp_path / "data" / "train").index["metadata"]["env"]["terrain"]["weights"])["gaps"] == 0.0
+    run_collect(CollectArgs(teacher=teacher, out=tmp_path / "gaps", steps=16, num_envs=2, threads=1, test_fraction=0.0, gaps_weight=0.5))
+    assert dict(EpisodeDataset(tmp_path / "gaps" / "train").index["metadata"]["env"]["terrain"]["weights"])["gaps"] == 0.5
     dagger = ["--mode", "dagger", "--teacher", str(teacher), "--run-dir", str(tmp_path / "d"), "--dagger.num-envs", "2", "--dagger.tbptt-steps", "10", "--threads", "1", "--no-progress"]
     distilled = tmp_path / "s" / "checkpoints" / "epoch_0002"
     rows = run_train_student([*dagger, "--dagger.total-steps", "40", "--init-from", str(distilled), "--max-minutes", "5"])

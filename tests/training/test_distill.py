@@ -169,6 +169,32 @@ def test_dagger_starts_from_a_distilled_student_and_releases(tmp_path, tiny_teac
         assert info2["init_from_release"] == info and info2["init_from"]["path"] == str(shipped)
 
 
+def test_gaps_weight_puts_trenches_in_the_dagger_terrain_mix_and_survives_a_resume(tmp_path, tiny_teacher):
+    from perceptive_biped.terrain.generators import TERRAIN_TYPES
+    from perceptive_biped.training.distill import STUDENT_TERRAINS, DaggerConfig, DaggerTrainer, student_terrains
+
+    assert dict(STUDENT_TERRAINS.weights)["gaps"] == 0.0  # the paper's student mix has no gaps
+    assert dict(student_terrains(0.5).weights) == {**dict(STUDENT_TERRAINS.weights), "gaps": 0.5}
+    teacher = tiny_teacher()
+    # six terrains at weight 1 beside gaps at 1e6: P(no gaps in 8 draws) ~ 5e-5, and the seed fixes the draw
+    config = DaggerConfig(total_steps=40, num_envs=8, tbptt_steps=10, gaps_weight=1e6)
+    trainer = DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1)
+    assert dict(trainer.env.config.terrain.weights)["gaps"] == 1e6
+    trainer.train(progress=False)
+    assert {TERRAIN_TYPES[i] for i in trainer.env.terrain_type.tolist()} == {"gaps"}
+    plain = DaggerTrainer(teacher, tmp_path / "plain", dataclasses.replace(config, gaps_weight=0.0), num_threads=1)
+    plain.env.reset()
+    assert "gaps" not in {TERRAIN_TYPES[i] for i in plain.env.terrain_type.tolist()}
+    resumed = DaggerTrainer(teacher, tmp_path / "d", dataclasses.replace(config, total_steps=80, gaps_weight=0.0), num_threads=1, resume=True)
+    assert resumed.config.gaps_weight == 1e6 and dict(resumed.env.config.terrain.weights)["gaps"] == 1e6
+    for bad in (-0.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="gaps_weight must be a finite number >= 0"):
+            DaggerConfig(gaps_weight=bad)
+    with pytest.raises(ValueError, match="gaps_weight"):
+        collect(teacher, tmp_path / "never", steps=8, num_envs=2, gaps_weight=-1.0, progress=False)
+    assert not (tmp_path / "never").exists()
+
+
 def test_dagger_rejects_bad_starts_and_configs(tmp_path, tiny_teacher):
     from perceptive_biped.training import checkpoint as ckpt
     from perceptive_biped.training.distill import DaggerConfig, DaggerTrainer

@@ -30,17 +30,33 @@ from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
 from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset
 
-STUDENT_TERRAINS = TerrainConfig(
-    curriculum="mixed",
-    weights=(("hills", 1.0), ("edges", 1.0), ("quantized_hills", 1.0), ("squares", 1.0), ("stairs", 1.0), ("flat", 1.0), ("gaps", 0.0)),
-)
+def student_terrains(gaps_weight: float = 0.0) -> TerrainConfig:
+    """The student terrain mix: the five training terrains and flat at weight 1 each, and gaps
+    (trenches) at ``gaps_weight`` (0, the paper's mix, leaves them out), in ``mixed`` mode."""
+    if not (gaps_weight >= 0 and np.isfinite(gaps_weight)):
+        raise ValueError(f"gaps_weight must be a finite number >= 0, got {gaps_weight}")
+    return TerrainConfig(
+        curriculum="mixed",
+        weights=(("hills", 1.0), ("edges", 1.0), ("quantized_hills", 1.0), ("squares", 1.0), ("stairs", 1.0), ("flat", 1.0), ("gaps", float(gaps_weight))),
+    )
+
+
+STUDENT_TERRAINS = student_terrains()
 
 
 def collection_env_config(
-    teacher_config: dict, num_envs: int, seed: int, num_threads: int = 0, sim_backend: str = "mujoco", device: str = "cpu"
+    teacher_config: dict,
+    num_envs: int,
+    seed: int,
+    num_threads: int = 0,
+    sim_backend: str = "mujoco",
+    device: str = "cpu",
+    gaps_weight: float = 0.0,
 ) -> EnvConfig:
-    """The teacher's env with the student terrain mix, noise and all three height groups, on
-    ``sim_backend`` physics with the env on ``device``."""
+    """The teacher's env with the student terrain mix (gaps at ``gaps_weight``, see
+    :func:`student_terrains`), noise and all three height groups, on ``sim_backend`` physics
+    with the env on ``device``."""
+    terrain = student_terrains(gaps_weight)
     train = from_dict(TrainConfig, teacher_config["train_config"])
     return dataclasses.replace(
         train.env,
@@ -49,7 +65,7 @@ def collection_env_config(
         num_threads=num_threads,
         sim_backend=sim_backend,
         device=device,
-        terrain=STUDENT_TERRAINS,
+        terrain=terrain,
         observation_groups=("proprioception", "heights", "noisy_heights"),
     )
 
@@ -66,17 +82,20 @@ def collect(
     progress: bool = True,
     sim_backend: str = "mujoco",
     device: str = "cpu",
+    gaps_weight: float = 0.0,
 ) -> dict[str, int]:
     """Collect ``steps`` training and ``test_fraction``·``steps`` test env steps; returns steps per split.
 
     ``sim_backend``/``device`` choose the physics and where env and teacher run (``warp``/``cuda``
-    on a GPU); the dataset is the same either way (float32 arrays on disk)."""
+    on a GPU); the dataset is the same either way (float32 arrays on disk). ``gaps_weight`` adds
+    trenches to the terrain mix (:func:`student_terrains`)."""
     from tqdm import tqdm
 
     from perceptive_biped.training.trainer import load_policy
 
     if steps < 1 or num_envs < 1 or shard_steps < 1:
         raise ValueError(f"steps, num_envs and shard_steps must be >= 1, got {steps}, {num_envs}, {shard_steps}")
+    student_terrains(gaps_weight)  # a bad weight fails before the teacher loads or anything is written
     actor, config = load_policy(Path(teacher))
     if config.get("kind") != "teacher":
         raise ValueError(f"{teacher} is a {config.get('kind')!r} checkpoint; collection needs a teacher")
@@ -91,7 +110,7 @@ def collect(
     for split, split_steps, split_seed in (("train", steps, seed), ("test", int(round(test_fraction * steps)), seed + 1)):
         if split_steps == 0:
             continue
-        env_config = collection_env_config(config, num_envs, split_seed, num_threads, sim_backend, device)
+        env_config = collection_env_config(config, num_envs, split_seed, num_threads, sim_backend, device, gaps_weight)
         env = CassieEnv(env_config)
         actor.to(env.device)
         writer = DatasetWriter(Path(out_dir) / split, {**metadata, "env": to_dict(env_config)})
@@ -292,8 +311,12 @@ class DaggerConfig:
     reconstruction_weight: float = 0.5
     checkpoint_every_steps: int = 100_000
     seed: int = 0
+    gaps_weight: float = 0.0
+    """Sampling weight of gaps (trenches) beside the six student terrains at 1 each; 0 is the
+    dataset method's mix, the teacher trained with 0.5 beside five terrains at 1."""
 
     def __post_init__(self) -> None:
+        student_terrains(self.gaps_weight)
         counts = {k: getattr(self, k) for k in ("total_steps", "num_envs", "tbptt_steps", "checkpoint_every_steps")}
         bad = {k: v for k, v in counts.items() if v < 1}
         if bad:
@@ -342,7 +365,7 @@ class DaggerTrainer:
         if teacher_config.get("kind") != "teacher":
             raise ValueError(f"{teacher} is a {teacher_config.get('kind')!r} checkpoint; DAgger needs a teacher")
         torch.manual_seed(config.seed)
-        self.env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads))
+        self.env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads, gaps_weight=config.gaps_weight))
         self.student = StudentPolicy()
         self.init_from = None
         if init_from is not None:
