@@ -2,9 +2,10 @@
 
 ``collect`` rolls the teacher out deterministically with domain randomisation, the height noise
 model and the student terrain mix (the five training terrains and flat, difficulty 1 with
-probability 0.5, else uniform), storing proprioception, noisy and clean heights, teacher actions
-and episode ends (:mod:`perceptive_biped.training.dataset`); a separate test split of
-``test_fraction`` × the steps is collected with another seed.
+probability 0.5, else uniform; gaps only with ``gaps_weight`` > 0), storing proprioception,
+noisy and clean heights, teacher actions and episode ends
+(:mod:`perceptive_biped.training.dataset`); a separate test split of ``test_fraction`` × the
+steps is collected with another seed.
 
 ``StudentTrainer`` fits :class:`~perceptive_biped.policies.student.StudentPolicy` on whole-episode
 sequences (12 per batch, Adam 1e-3, the paper's preset), loss = action MSE + 0.5 · reconstruction
