@@ -52,12 +52,10 @@ def collection_env_config(
     num_threads: int = 0,
     sim_backend: str = "mujoco",
     device: str = "cpu",
-    gaps_weight: float = 0.0,
+    terrain: TerrainConfig = STUDENT_TERRAINS,
 ) -> EnvConfig:
-    """The teacher's env with the student terrain mix (gaps at ``gaps_weight``, see
-    :func:`student_terrains`), noise and all three height groups, on ``sim_backend`` physics
-    with the env on ``device``."""
-    terrain = student_terrains(gaps_weight)
+    """The teacher's env with the student terrain mix ``terrain`` (:func:`student_terrains`),
+    noise and all three height groups, on ``sim_backend`` physics with the env on ``device``."""
     train = from_dict(TrainConfig, teacher_config["train_config"])
     return dataclasses.replace(
         train.env,
@@ -96,7 +94,7 @@ def collect(
 
     if steps < 1 or num_envs < 1 or shard_steps < 1:
         raise ValueError(f"steps, num_envs and shard_steps must be >= 1, got {steps}, {num_envs}, {shard_steps}")
-    student_terrains(gaps_weight)  # a bad weight fails before the teacher loads or anything is written
+    terrain = student_terrains(gaps_weight)  # a bad weight fails before the teacher loads or anything is written
     actor, config = load_policy(Path(teacher))
     if config.get("kind") != "teacher":
         raise ValueError(f"{teacher} is a {config.get('kind')!r} checkpoint; collection needs a teacher")
@@ -111,7 +109,7 @@ def collect(
     for split, split_steps, split_seed in (("train", steps, seed), ("test", int(round(test_fraction * steps)), seed + 1)):
         if split_steps == 0:
             continue
-        env_config = collection_env_config(config, num_envs, split_seed, num_threads, sim_backend, device, gaps_weight)
+        env_config = collection_env_config(config, num_envs, split_seed, num_threads, sim_backend, device, terrain)
         env = CassieEnv(env_config)
         actor.to(env.device)
         writer = DatasetWriter(Path(out_dir) / split, {**metadata, "env": to_dict(env_config)})
@@ -366,7 +364,7 @@ class DaggerTrainer:
         if teacher_config.get("kind") != "teacher":
             raise ValueError(f"{teacher} is a {teacher_config.get('kind')!r} checkpoint; DAgger needs a teacher")
         torch.manual_seed(config.seed)
-        self.env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads, gaps_weight=config.gaps_weight))
+        self.env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads, terrain=student_terrains(config.gaps_weight)))
         self.student = StudentPolicy()
         self.init_from = None
         if init_from is not None:
