@@ -104,3 +104,32 @@ def test_height_ablation_benchmark_prints_json(tiny_teacher):
     report = json.loads(result.stdout.strip().splitlines()[-1])
     assert report["episodes"] == 2 and [r["ablation"] for r in report["results"]] == ["flat"]
     assert "trench 0.10 m" in result.stderr
+
+
+def _check(policy, rates):
+    """A height_ablation.py output with (obstacle, size_m, pass, success) rows, plus a median row to skip."""
+    rows = [{"ablation": "real", "obstacle": o, "size_m": s, "pass_rate": p, "success_rate": q} for o, s, p, q in rates]
+    rows.append({"ablation": "median", "obstacle": "step", "size_m": 0.3, "pass_rate": 1.0, "success_rate": 1.0})
+    return {"policy": policy, "results": rows}
+
+
+def test_collate_checks_sums_real_pass_rates_and_refuses_mismatched_conditions(tmp_path):
+    import csv
+
+    paths = []
+    for name, rates in (("iter_a", [("stair_descent", 0.16, 0.72, 0.87), ("step", 0.3, 0.63, 0.65)]),
+                        ("iter_b", [("stair_descent", 0.16, 0.94, 0.97), ("step", 0.3, 0.44, 0.57)])):
+        paths.append(tmp_path / f"{name}.json")
+        paths[-1].write_text(json.dumps(_check(name, rates)))
+    out = tmp_path / "checks.csv"
+    script = str(ROOT / "benchmarks" / "collate_checks.py")
+    result = subprocess.run([sys.executable, script, *map(str, paths), "--out", str(out)], capture_output=True, text=True, check=True)
+    with open(out, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert list(rows[0]) == ["checkpoint", "stair_descent_16cm_pass", "stair_descent_16cm_success", "step_30cm_pass", "step_30cm_success", "pass_sum"]
+    assert [r["checkpoint"] for r in rows] == ["iter_a", "iter_b"]
+    assert float(rows[0]["pass_sum"]) == pytest.approx(0.72 + 0.63) and float(rows[1]["pass_sum"]) == pytest.approx(0.94 + 0.44)
+    assert "highest pass_sum: iter_b (1.38)" in result.stderr
+    (tmp_path / "odd.json").write_text(json.dumps(_check("odd", [("trench", 0.4, 0.9, 0.9)])))
+    bad = subprocess.run([sys.executable, script, str(paths[0]), str(tmp_path / "odd.json")], capture_output=True, text=True)
+    assert bad.returncode != 0 and "'odd' has columns" in bad.stderr
