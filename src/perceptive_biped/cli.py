@@ -472,13 +472,19 @@ class ReleaseArgs:
     """Release directory to write (e.g. checkpoints/teacher); replaced atomically if it exists."""
     run_dir: Path | None = None
     """The run the checkpoint came from: its progress.csv up to the checkpoint becomes the curve."""
+    chain_from: tuple[Path, ...] = ()
+    """release.json files of earlier releases of the same run (e.g. checkpoints/teacher/release.json):
+    their warm-start chains fill in fork sources whose config.json is no longer on disk."""
 
 
 def run_release(args: ReleaseArgs) -> Path:
     """Release and print the directory."""
     from perceptive_biped.training.release import release
 
-    out = release(args.checkpoint, args.out, args.run_dir)
+    for path in args.chain_from:
+        if not Path(path).is_file():
+            raise SystemExit(f"--chain-from {path}: no such release.json")
+    out = release(args.checkpoint, args.out, args.run_dir, args.chain_from)
     print(out)
     return out
 

@@ -6,7 +6,7 @@ import pytest
 
 from perceptive_biped.evaluation.policies import load_eval_policy
 from perceptive_biped.training import checkpoint as ckpt
-from perceptive_biped.training.release import curve_rows, release, steps_before_counter
+from perceptive_biped.training.release import curve_rows, known_records, release, steps_before_counter
 
 
 def test_release_writes_weights_onnx_curves_without_training_state(tmp_path, tiny_teacher):
@@ -54,3 +54,19 @@ def test_steps_before_counter_adds_warm_starts_but_not_forks(tmp_path):
     itself = {"path": str(tmp_path / "shipped"), "env_steps": 80}
     (tmp_path / "shipped" / ckpt.CONFIG_FILE).write_text(json.dumps({"init_from": itself}))
     assert steps_before_counter(dict(itself)) is None
+
+
+def test_an_earlier_release_completes_a_fork_whose_source_is_gone(tmp_path):
+    flat = {"path": "flat/iter_1", "env_steps": 100, "iteration": 1, "critic_loaded": True, "init_from": None}
+    gone_fork = {"path": str(tmp_path / "b12" / "iter_3747"), "env_steps": 700, "forked": True}
+    earlier = {"source": "b14/iter_4180", "init_from": {**gone_fork, "init_from": {"path": "a/iter_3526", "env_steps": 500, "forked": True, "init_from": flat}}}
+    (tmp_path / "release.json").write_text(json.dumps(earlier))
+    known = known_records([tmp_path / "release.json"])
+    assert set(known) == {gone_fork["path"], "a/iter_3526", "flat/iter_1"}
+    assert steps_before_counter(dict(gone_fork)) is None  # without it the chain is broken
+    record = dict(gone_fork)
+    assert steps_before_counter(record, known) == 100 and record["init_from"]["path"] == "a/iter_3526"
+    # a source config on disk still wins over the earlier release's record
+    (tmp_path / "b12" / "iter_3747").mkdir(parents=True)
+    (tmp_path / "b12" / "iter_3747" / ckpt.CONFIG_FILE).write_text(json.dumps({"init_from": {"path": "w", "env_steps": 40, "init_from": None}}))
+    assert steps_before_counter(dict(gone_fork), known) == 40

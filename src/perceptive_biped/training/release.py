@@ -36,13 +36,31 @@ def curve_rows(progress_csv: Path, column: str, last: float) -> list[dict]:
     return [latest[key] for key in sorted(latest)]
 
 
-def steps_before_counter(init_from: dict | None) -> int | None:
+def known_records(release_jsons) -> dict[str, dict]:
+    """Every ``init_from`` record (by checkpoint path) along the chains of earlier ``release.json`` files.
+
+    A fork's source checkpoint is often deleted once its run is released; an earlier release of the
+    same run still holds its history, so ``steps_before_counter`` can complete the chain from here.
+    """
+    known: dict[str, dict] = {}
+    for path in release_jsons:
+        info = json.loads(Path(path).read_text())
+        record = info.get("init_from")
+        while record is not None:
+            if "init_from" in record:
+                known.setdefault(record["path"], record)
+            record = record.get("init_from")
+    return known
+
+
+def steps_before_counter(init_from: dict | None, known: dict[str, dict] | None = None) -> int | None:
     """Env steps trained before a run's own ``env_steps`` counter began, following its ``init_from`` chain.
 
     A warm start (``--init-from``) restarts the counter, so its source's steps are added; a fork
     (``--fork-from``) continues the source's counter, so they are already counted, but the
     source's own warm start is not. Records written before chains were kept are completed, in
-    place, from the source checkpoint's ``config.json`` when it is still on disk. Returns 0 without
+    place, from the source checkpoint's ``config.json`` when it is still on disk, else from ``known``
+    (:func:`known_records` of earlier releases). Returns 0 without
     a warm start and None where the chain is broken: a fork whose source history is unknown, or a
     source without an env-step count (a dataset-distilled student), or a chain that reads the
     same ``config.json`` twice (a release that replaced the directory it was warm-started from).
@@ -56,6 +74,8 @@ def steps_before_counter(init_from: dict | None) -> int | None:
             source_config = Path(record["path"]) / ckpt.CONFIG_FILE
             if source_config.exists():
                 record["init_from"] = json.loads(source_config.read_text()).get("init_from")
+            elif known and record["path"] in known:
+                record["init_from"] = known[record["path"]]["init_from"]
             elif record.get("forked"):
                 return None
         if not record.get("forked"):
@@ -77,8 +97,12 @@ def _teacher_provenance(teacher: Path) -> dict:
     return {"teacher": str(teacher), "teacher_env_steps": env_steps}
 
 
-def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
-    """Write the shipped-policy directory ``out`` for ``checkpoint`` (see the module docstring)."""
+def release(checkpoint: Path, out: Path, run_dir: Path | None = None, chain_from=()) -> Path:
+    """Write the shipped-policy directory ``out`` for ``checkpoint`` (see the module docstring).
+
+    ``chain_from``: ``release.json`` files of earlier releases whose warm-start chains complete this
+    one's where a fork source's ``config.json`` is gone (read before ``out`` is replaced).
+    """
     from perceptive_biped.policies.export import export_checkpoint
     from perceptive_biped.training.curves import plot_curves, plot_student_curves
 
@@ -111,7 +135,7 @@ def release(checkpoint: Path, out: Path, run_dir: Path | None = None) -> Path:
     state_json = checkpoint / ckpt.STATE_DIR / "state.json"
     if state_json.exists():
         info["wall_s"] = json.loads(state_json.read_text()).get("wall_s")
-    before = steps_before_counter(info["init_from"])
+    before = steps_before_counter(info["init_from"], known_records(chain_from))
     if info["env_steps"] is not None and before is not None:
         info["env_steps_including_init"] = info["env_steps"] + before
     out.parent.mkdir(parents=True, exist_ok=True)
