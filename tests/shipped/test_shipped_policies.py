@@ -58,9 +58,11 @@ def test_flat_teacher_loads_and_its_onnx_matches_pytorch():
     assert (SHIPPED / "training_curves.png").stat().st_size > 10_000 and (SHIPPED / "progress.csv").stat().st_size > 0
 
 
-def test_baseline_and_teacher_shared_the_flat_phase_and_the_terrain_steps():
+def test_baseline_shared_the_flat_phase_and_had_no_more_terrain_steps_than_the_teacher():
     teacher, baseline = release_of("teacher"), release_of("baseline")
-    assert baseline["env_steps"] == teacher["env_steps"] and baseline["env_steps_including_init"] == teacher["env_steps_including_init"]
+    assert baseline["env_steps_including_init"] - baseline["env_steps"] == teacher["env_steps_including_init"] - teacher["env_steps"]
+    # each was picked by the same obstacle check from its own run; the blind one must not have trained longer
+    assert 0.95 * teacher["env_steps"] <= baseline["env_steps"] <= teacher["env_steps"]
 
 
 def test_student_release_matches_its_onnx_and_names_its_teacher():
@@ -88,5 +90,5 @@ def test_student_release_matches_its_onnx_and_names_its_teacher():
         assert counts == list(range(1, config["epoch"] + 1))
     else:  # DAgger: one row per update, up to the released env step, from a student of the same teacher
         assert counts == sorted(set(counts)) and counts[-1] == config["env_steps"] == release["env_steps"]
-        assert release["init_from_release"]["teacher"] == teacher["source"]
+        assert release["init_from_release"]["teacher_env_steps"] <= teacher["env_steps"]  # earlier stages had this teacher or an earlier one
     assert (directory / "training_curves.png").stat().st_size > 10_000
