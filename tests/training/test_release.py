@@ -70,3 +70,11 @@ def test_an_earlier_release_completes_a_fork_whose_source_is_gone(tmp_path):
     (tmp_path / "b12" / "iter_3747").mkdir(parents=True)
     (tmp_path / "b12" / "iter_3747" / ckpt.CONFIG_FILE).write_text(json.dumps({"init_from": {"path": "w", "env_steps": 40, "init_from": None}}))
     assert steps_before_counter(dict(gone_fork), known) == 40
+
+
+def test_release_command_refuses_a_missing_chain_from_file_before_writing(tmp_path, tiny_teacher):
+    from perceptive_biped.cli import ReleaseArgs, run_release
+
+    with pytest.raises(SystemExit, match="--chain-from .*missing.json: no such release.json"):
+        run_release(ReleaseArgs(checkpoint=tiny_teacher(), out=tmp_path / "out", chain_from=(tmp_path / "missing.json",)))
+    assert not (tmp_path / "out").exists()
