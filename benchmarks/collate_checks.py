@@ -1,4 +1,4 @@
-"""Collate ``height_ablation.py`` outputs into one CSV row per checkpoint, ranked by summed pass rate.
+"""Collate ``height_ablation.py`` outputs into one CSV row per checkpoint, with the sum of its pass rates.
 
     python benchmarks/collate_checks.py docs/measurements/release_candidates/checks/teacher_*.json \\
         --out docs/measurements/release_candidates/teacher_checks.csv

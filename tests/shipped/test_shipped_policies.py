@@ -83,12 +83,12 @@ def test_student_release_matches_its_onnx_and_names_its_teacher():
     got = run_onnx(directory / "policy.onnx", inputs)
     np.testing.assert_allclose(got[0], expected[0].numpy(), atol=1e-5)
     release, teacher = release_of("student"), release_of("teacher")
-    # Distilled from the checkpoint the shipped teacher was released from.
+    # Its last stage (dataset or DAgger) was labelled by the checkpoint the shipped teacher was released from.
     assert release["kind"] == "student" and release["teacher"] == teacher["source"] and release["teacher_env_steps"] == teacher["env_steps"]
     counts = [int(line.split(",")[0]) for line in (directory / "progress.csv").read_text().splitlines()[1:]]
     if config["epoch"] is not None:  # dataset distillation: one row per epoch
         assert counts == list(range(1, config["epoch"] + 1))
-    else:  # DAgger: one row per update, up to the released env step, from a student of the same teacher
+    else:  # DAgger: one row per update, up to the released env step, fine-tuned from a student of this teacher or an earlier one
         assert counts == sorted(set(counts)) and counts[-1] == config["env_steps"] == release["env_steps"]
         assert release["init_from_release"]["teacher_env_steps"] <= teacher["env_steps"]  # earlier stages had this teacher or an earlier one
     assert (directory / "training_curves.png").stat().st_size > 10_000
