@@ -283,7 +283,7 @@ class CollectArgs:
     test_fraction: float = 0.2
     """Size of the test split relative to steps."""
     threads: int = 0
-    """MuJoCo C threads (0 = all cores)."""
+    """MuJoCo C threads and torch threads (0 = all cores)."""
     sim_backend: str = "mujoco"
     """Physics: mujoco (C, CPU threads) or warp (MuJoCo Warp; with --device cuda)."""
     device: str = "cpu"
@@ -296,6 +296,7 @@ def run_collect(args: CollectArgs) -> dict:
     """Collect and print the steps written per split."""
     from perceptive_biped.training.distill import collect
 
+    limit_torch_threads(args.threads)
     written = collect(
         args.teacher,
         args.out,
@@ -346,6 +347,17 @@ def fork_source_config(argv: list[str]) -> tuple[Path, dict] | None:
         raise CheckpointError(f"{checkpoint / CONFIG_FILE}: not a training checkpoint's config ({err})") from err
 
 
+def limit_torch_threads(threads: int | None) -> None:
+    """Cap torch's intra-op threads at this process's ``--threads`` (None or 0 keeps torch's default,
+    all cores). Without the cap, two processes run side by side with ``--threads 1`` each still start
+    torch's default of one OpenMP thread per core, which spin against the other process: measured on
+    the 2-core machine, an evaluation beside a DAgger run spent 54 % of its time in libgomp."""
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+
+
 def check_run_limits(max_minutes: float | None, threads: int | None) -> None:
     """Exit with a clear message for a non-positive ``--max-minutes`` or a negative ``--threads``."""
     if max_minutes is not None and not max_minutes > 0:
@@ -369,10 +381,7 @@ def run_train_student(argv: list[str]):
     if command.mode not in ("dataset", "dagger"):
         raise SystemExit(f"--mode must be 'dataset' or 'dagger', got {command.mode!r}")
     check_run_limits(command.max_minutes, command.threads)
-    if command.threads:  # 0 leaves torch's default, all cores
-        import torch
-
-        torch.set_num_threads(command.threads)
+    limit_torch_threads(command.threads)
     if command.mode == "dagger":
         if command.teacher is None:
             raise SystemExit("--mode dagger needs --teacher CKPT")
@@ -555,7 +564,7 @@ class EvaluateArgs:
     device: str = "cpu"
     """Torch device of the envs and policies (cuda for the warp backend on a GPU)."""
     threads: int = 0
-    """MuJoCo C threads (0 = all cores; cores / processes when evaluations run side by side)."""
+    """MuJoCo C threads and torch threads (0 = all cores; cores / processes when evaluations run side by side)."""
 
 
 def run_evaluate(args: EvaluateArgs) -> dict:
@@ -572,6 +581,7 @@ def run_evaluate(args: EvaluateArgs) -> dict:
         raise SystemExit(f"--episodes must be >= 2, got {args.episodes}")
     if args.threads < 0:
         raise SystemExit(f"--threads must be >= 0 (0 = all cores), got {args.threads}")
+    limit_torch_threads(args.threads)
     policies = [load_eval_policy(spec, seed=args.seed) for spec in (args.policy or ("random",))]  # fails before simulating
     results = {}
     for name in names:

@@ -252,3 +252,23 @@ def test_compare_runs_leaves_empty_iterations_out_of_the_means_and_exports_one_c
     assert list(rows[0]) == ["arm", "iteration", "env_steps", "wall_s", "Terrain/fall_fraction_gaps", "level_gaps"]
     assert [r["iteration"] for r in rows] == [str(i) for i in range(5, 21)]
     assert rows[0]["arm"] == "a" and rows[1]["Terrain/fall_fraction_gaps"] == "0.5" and rows[0]["level_gaps"] == ""
+
+
+def test_evaluate_caps_torch_threads_at_its_thread_count(tmp_path):
+    import torch
+
+    from perceptive_biped.cli import EvaluateArgs, run_evaluate
+    from perceptive_biped.training.checkpoint import CheckpointError
+
+    saved = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        with pytest.raises(CheckpointError):
+            run_evaluate(EvaluateArgs(policy=(str(tmp_path / "missing"),), threads=1))  # fails loading, after the cap
+        assert torch.get_num_threads() == 1
+        torch.set_num_threads(2)
+        with pytest.raises(CheckpointError):
+            run_evaluate(EvaluateArgs(policy=(str(tmp_path / "missing"),), threads=0))  # 0 keeps torch's default
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(saved)
