@@ -205,6 +205,40 @@ def test_periodic_evaluation_keeps_the_best_checkpoint(tmp_path):
     assert float(rows[-1]["score"]) == report["score"]
 
 
+def test_periodic_evaluation_runs_the_configured_conditions_and_a_fork_to_others_starts_its_own_csv(tmp_path):
+    from perceptive_biped.evaluation.ablation import OBSTACLES
+    from perceptive_biped.training.config import EVAL_OBSTACLES, RELEASE_CHECK_CONDITIONS
+
+    assert set(EVAL_OBSTACLES) == set(OBSTACLES)  # every configurable obstacle has a benchmark terrain
+    config = dataclasses.replace(tiny(), eval_every_steps=32, eval_episodes=2)
+    Trainer(config, tmp_path / "source", progress=False).train(total_steps=32)
+    source = ckpt.latest_checkpoint(tmp_path / "source")
+    release_check = dataclasses.replace(config, eval_conditions=RELEASE_CHECK_CONDITIONS)
+    assert from_dict(TrainConfig, json.loads(json.dumps(to_dict(release_check)))) == release_check
+    fork = Trainer(release_check, tmp_path / "fork", fork_from=source, progress=False)
+    assert not (tmp_path / "fork" / "evaluations.csv").exists()  # the source's scores are another benchmark's
+    fork.train(total_steps=64)
+    report = json.loads((tmp_path / "fork" / "eval_latest.json").read_text())
+    keys = ["stair_descent_0.16", "step_0.30", "trench_0.40", "trench_0.20"]
+    assert set(report) == {*keys, "score", "best_score", "env_steps"}
+    assert report["score"] == pytest.approx(np.mean([report[k] for k in keys]))
+    assert all(report[k] in (0.0, 0.5, 1.0) for k in keys)  # pass rates over 2 episodes
+    rows = list(csv.DictReader(open(tmp_path / "fork" / "evaluations.csv")))
+    assert list(rows[0]) == ["iteration", "env_steps", *keys, "score"] and [row["env_steps"] for row in rows] == ["64"]
+    # a fork that keeps the benchmark keeps its history
+    Trainer(config, tmp_path / "same", fork_from=source, progress=False)
+    assert (tmp_path / "same" / "evaluations.csv").read_text() == (tmp_path / "source" / "evaluations.csv").read_text()
+
+
+@pytest.mark.parametrize(
+    "conditions, message",
+    [(("step:0",), "step:0"), (("stairs:0.1",), "stairs:0.1"), (("step",), "'step'"), ((), "at least one"), (("step:0.3", "step:0.30"), "duplicate")],
+)
+def test_bad_benchmark_conditions_are_refused_by_name(conditions, message):
+    with pytest.raises(ValueError, match=message):
+        dataclasses.replace(tiny(), eval_conditions=conditions)
+
+
 def test_a_failing_evaluation_does_not_stop_training(tmp_path, monkeypatch):
     config = dataclasses.replace(tiny(), eval_every_steps=32, eval_episodes=2)
     trainer = Trainer(config, tmp_path, progress=False)

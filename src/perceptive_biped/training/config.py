@@ -94,6 +94,33 @@ class ScheduleConfig:
         return int(round(getattr(self, name) * self.scale))
 
 
+EVAL_OBSTACLES = ("step", "trench", "stair_descent")
+"""Obstacles the periodic benchmark can run (the evaluation's grid-exact benchmark terrains)."""
+RELEASE_CHECK_CONDITIONS = ("stair_descent:0.16", "step:0.3", "trench:0.4", "trench:0.2")
+"""The obstacle check that picked the 22.9 M release candidates (docs/measurements/release_candidates/)."""
+
+
+def parse_eval_condition(text: str) -> tuple[str, float | None]:
+    """``"flat"`` → ("flat", None); ``"step:0.3"`` → ("step", 0.3): an obstacle and its size [m]
+    (step height, trench width or stair rise). Raises ValueError naming the bad condition."""
+    if text == "flat":
+        return "flat", None
+    name, _, size_text = text.partition(":")
+    try:
+        size_m = float(size_text)
+    except ValueError:
+        size_m = math.nan
+    if name not in EVAL_OBSTACLES or not size_m > 0:
+        raise ValueError(f"benchmark condition {text!r} must be 'flat' or OBSTACLE:SIZE_M with OBSTACLE in {EVAL_OBSTACLES} and SIZE_M > 0, e.g. 'step:0.3'")
+    return name, size_m
+
+
+def eval_condition_key(text: str) -> str:
+    """Column name of a benchmark condition in ``evaluations.csv``: ``flat``, ``step_0.30``, ..."""
+    name, size_m = parse_eval_condition(text)
+    return name if size_m is None else f"{name}_{size_m:.2f}"
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Everything a training run needs; saved as ``config.json`` in the run directory.
@@ -104,10 +131,16 @@ class TrainConfig:
             (MLP on proprioception, privileged and heights).
         checkpoint_minutes: wall-clock interval between checkpoints.
         log_every: iterations between TensorBoard/CSV rows.
-        eval_every_steps: run a short benchmark (flat walk, 20 cm step, 12 cm stair descent; pass
-            rates at 2 kHz) every this many env steps and keep the best-scoring checkpoint as
-            ``checkpoints/best``; 0 disables it (the paper evaluated every 5 M steps from 40 M).
+        eval_every_steps: run a short benchmark (``eval_conditions`` at 2 kHz) every this many env
+            steps and keep the best-scoring checkpoint as ``checkpoints/best``; 0 disables it (the
+            paper evaluated every 5 M steps from 40 M).
         eval_episodes: episodes per benchmark condition.
+        eval_conditions: the benchmark: ``flat`` (success walking on flat ground) and
+            ``OBSTACLE:SIZE_M`` conditions (pass rates over a step, trench or stair descent of that
+            size [m]); the score is their mean. The default (flat, 20 cm step, 12 cm descent) is
+            saturated for a policy trained on terrain; ``RELEASE_CHECK_CONDITIONS`` (16 cm descent,
+            30 cm step, 40 and 20 cm trenches) is the release check, so ``checkpoints/best`` is
+            picked the way the releases are.
         torch_threads: intra-op threads of the PPO update (0 = torch's default). On a machine
             shared with another training process keep the total at or below the core count:
             oversubscribed OpenMP threads spin and slow updates by up to ~100×.
@@ -128,6 +161,7 @@ class TrainConfig:
     torch_threads: int = 0
     eval_every_steps: float = 0.0
     eval_episodes: int = 16
+    eval_conditions: tuple[str, ...] = ("flat", "step:0.2", "stair_descent:0.12")
 
     def __post_init__(self) -> None:
         if self.policy not in POLICY_KINDS:
@@ -138,6 +172,12 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.checkpoint_minutes must be > 0, got {self.checkpoint_minutes}")
         if self.eval_every_steps < 0 or self.eval_episodes < 2:
             raise ValueError(f"TrainConfig: eval_every_steps must be >= 0 and eval_episodes >= 2, got {self.eval_every_steps}, {self.eval_episodes}")
+        if not self.eval_conditions:
+            raise ValueError("TrainConfig.eval_conditions must name at least one condition, e.g. ('flat', 'step:0.3')")
+        for condition in self.eval_conditions:
+            parse_eval_condition(condition)
+        if len({eval_condition_key(c) for c in self.eval_conditions}) != len(self.eval_conditions):
+            raise ValueError(f"TrainConfig.eval_conditions has a duplicate: {self.eval_conditions}")
         if self.torch_threads < 0:
             raise ValueError(f"TrainConfig.torch_threads must be >= 0, got {self.torch_threads}")
         if self.log_every < 1:

@@ -31,7 +31,7 @@ from perceptive_biped.env.rsl_rl_env import RslRlCassieEnv
 from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_from_teacher
 from perceptive_biped.terrain.curriculum import resize_curriculum_state
 from perceptive_biped.training import checkpoint as ckpt
-from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
+from perceptive_biped.training.config import TrainConfig, eval_condition_key, from_dict, parse_eval_condition, to_dict
 
 EVALUATIONS_FILE = "evaluations.csv"
 """Run-directory CSV with one row per periodic evaluation (:meth:`Trainer.evaluate_now`)."""
@@ -251,11 +251,12 @@ class Trainer:
         return directory
 
     def evaluate_now(self) -> dict[str, float]:
-        """Pass rates of the current actor on flat ground, a 20 cm step and a 12 cm stair descent."""
+        """The current actor's success on flat ground and pass rates over the obstacles of
+        ``config.eval_conditions``, keyed as in ``evaluations.csv``, and ``score``, their mean."""
         from perceptive_biped.env.cassie_env import CassieEnv
+        from perceptive_biped.evaluation.ablation import OBSTACLES
         from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
         from perceptive_biped.evaluation.policies import EvalPolicy
-        from perceptive_biped.terrain.benchmark import stair_descent_terrain, step_terrain
 
         # a fresh copy (the live actor carries rollout hidden states, which cannot be deep-copied)
         actor = build_actor(actor_spec(self.config), self.obs_groups, {g: GROUP_DIMS[g] for g in self.obs_groups["actor"]})
@@ -264,9 +265,14 @@ class Trainer:
         policy = EvalPolicy("current", self.config.policy, tuple(self.config.actor_groups), actor)
         env = CassieEnv(evaluation_env_config(self.config.eval_episodes, self.config.seed, tuple(self.config.actor_groups), randomize=True), auto_reset=False)
         field = env.config.model.height_field
-        scores = {"flat": float(run_episodes(policy, env, np.zeros((field.num_vertices,) * 2)).success.mean())}
-        for name, terrain in (("step_0.20", step_terrain(0.2, field)), ("stair_descent_0.12", stair_descent_terrain(0.12, field))):
-            scores[name] = float(run_episodes(policy, env, terrain.heights, terrain.far_edge_x_m).passed.mean())
+        scores = {}
+        for condition in self.config.eval_conditions:
+            name, size_m = parse_eval_condition(condition)
+            if size_m is None:
+                scores[name] = float(run_episodes(policy, env, np.zeros((field.num_vertices,) * 2)).success.mean())
+            else:
+                terrain = OBSTACLES[name](size_m, field)
+                scores[eval_condition_key(condition)] = float(run_episodes(policy, env, terrain.heights, terrain.far_edge_x_m).passed.mean())
         scores["score"] = float(np.mean(list(scores.values())))
         return scores
 
@@ -318,9 +324,12 @@ class Trainer:
             raise ckpt.CheckpointError(
                 f"{directory}: a data-parallel fork keeps the per-env curriculum, so num_envs must stay {saved_envs}, got {self.config.env.num_envs}"
             )
+        copied = ["progress.csv"]
+        if tuple(source["train_config"].get("eval_conditions", TrainConfig.eval_conditions)) == self.config.eval_conditions:
+            copied.append(EVALUATIONS_FILE)  # another benchmark's scores would share its columns with this one's
         if self.rank == 0:  # _restore drops the copied rows after the checkpoint
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            for name in ("progress.csv", EVALUATIONS_FILE):
+            for name in copied:
                 if (directory.parent.parent / name).exists():
                     shutil.copyfile(directory.parent.parent / name, self.run_dir / name)
         # another env count repeats the saved per-env levels (curriculum.resize_curriculum_state)
