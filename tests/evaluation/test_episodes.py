@@ -64,6 +64,15 @@ def test_the_command_trace_is_in_the_heading_frame_like_the_commands(yaw_rotatio
         np.testing.assert_allclose(trace["actual"][-1, i, 2], env.physics.qvel[i, 5], atol=1e-4)
     forward, lateral = trace["actual"][50:].mean(axis=(0, 1))[:2]
     assert forward > 0.4 and abs(lateral) < 0.3 < abs(env.state.base_pos[:, 1].mean())
+    # roll from MuJoCo's rotation matrix of the final pelvis quaternion
+    for i in range(2):
+        rotation = np.zeros(9)
+        mujoco.mju_quat2Mat(rotation, env.physics.qpos[i, 3:7].copy())
+        rotation = rotation.reshape(3, 3)
+        np.testing.assert_allclose(trace["pelvis_roll_rad"][-1, i], np.arctan2(rotation[2, 1], rotation[2, 2]), atol=1e-5)
+    # on flat ground the lower foot sole stands at the ground (within a few cm while walking)
+    gap = trace["pelvis_above_feet_m"] - trace["pelvis_height_m"]
+    assert np.all(np.abs(np.median(gap, axis=0)) < 0.03)
 
 
 def test_mean_speed_along_a_direction_is_that_projection_of_the_world_velocity():

@@ -124,7 +124,8 @@ def run_episodes(
     the fields. ``command_profile`` (T, 3) sets every env's command at each step. With ``record``,
     the result carries ``trace``: commanded and actual (heading-frame v_x, v_y [m/s], ω_z [rad/s])
     velocities per step, (T, N, 3) each, the alive mask (T, N), the pelvis height above the terrain
-    ``pelvis_height_m`` and pitch ``pelvis_pitch_rad`` (positive nose down) (T, N), and
+    ``pelvis_height_m``, its height above the lower foot sole ``pelvis_above_feet_m`` [m], pitch
+    ``pelvis_pitch_rad`` (positive nose down) and roll ``pelvis_roll_rad`` (T, N), and
     the feet's xy positions relative to the pelvis in the heading frame ``foot_offset_m`` (T, N, 2
     feet, 2: forward, left) [m]. ``along`` (a, b, w) makes
     ``mean_speed`` the mean of a·v_x + b·v_y [m/s] + w·ω_z [rad/s], world-frame v_x, v_y and the
@@ -143,7 +144,8 @@ def run_episodes(
     speed_sum = torch.zeros(n, device=device)
     torque_sum = torch.zeros(n, device=device)
     steps = torch.zeros(n, device=device)
-    trace = {key: [] for key in ("commanded", "actual", "alive", "pelvis_height_m", "pelvis_pitch_rad", "foot_offset_m")}
+    trace_keys = ("commanded", "actual", "alive", "pelvis_height_m", "pelvis_above_feet_m", "pelvis_pitch_rad", "pelvis_roll_rad", "foot_offset_m")
+    trace = {key: [] for key in trace_keys}
     projection = torch.as_tensor((1.0, 0.0, 0.0) if along is None else along, dtype=torch.float32, device=device)
     if projection.shape != (3,) or not torch.isfinite(projection).all():
         raise ValueError(f"along must be 3 finite numbers (v_x, v_y, ω_z weights), got {along!r}")
@@ -163,7 +165,10 @@ def run_episodes(
             trace["alive"].append(alive.cpu().numpy().copy())
             state = env.state
             trace["pelvis_height_m"].append(state.pelvis_height.cpu().numpy().copy())
-            trace["pelvis_pitch_rad"].append(roll_pitch_from_quat(state.base_quat)[1].cpu().numpy())
+            roll, pitch = roll_pitch_from_quat(state.base_quat)
+            trace["pelvis_above_feet_m"].append((state.base_pos[:, 2] - state.foot_pos[:, :, 2].min(dim=1).values).cpu().numpy())
+            trace["pelvis_pitch_rad"].append(pitch.cpu().numpy())
+            trace["pelvis_roll_rad"].append(roll.cpu().numpy())
             offset = rotate_into_heading(state.foot_pos - state.base_pos[:, None], state.yaw[:, None])
             trace["foot_offset_m"].append(offset[..., :2].cpu().numpy())
         world_velocity = torch.cat([env.state.base_lin_vel_world[:, :2], env.state.base_ang_vel[:, 2:3]], dim=-1)

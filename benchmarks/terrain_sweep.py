@@ -1,0 +1,44 @@
+"""Success on one training terrain across curriculum difficulties, with how the falls ended.
+
+    python benchmarks/terrain_sweep.py --policy checkpoints/student --terrain squares \
+        --difficulty 0.5 0.75 1.0 --episodes 100 --threads 1
+
+The terrain experiment runs c = 1 only; this shows how far below full difficulty a policy's
+success holds, and whether its falls are tipping over or the pelvis-height criterion catching a
+level pelvis over higher ground (:mod:`perceptive_biped.evaluation.terrain_sweep`). On squares,
+c = 0.75 has the reference code's tile relief (U(0.1, 0.4) m against the paper's U(0, 0.4) m).
+Prints a table on stderr and one JSON object on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import torch
+
+from perceptive_biped.evaluation.policies import load_eval_policy
+from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, as_table, terrain_sweep
+
+
+def main() -> None:
+    """Parse options, run the sweep, print the table and JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", required=True, help="checkpoint directory, or zero / random")
+    parser.add_argument("--terrain", default="squares")
+    parser.add_argument("--difficulty", type=float, nargs="+", default=[0.5, 0.75, 1.0], help="curriculum difficulties in (0, 1]")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="MuJoCo C threads and torch threads")
+    parser.add_argument("--tilt-rad", type=float, default=DEFAULT_TILT_RAD, help="roll or pitch [rad] beyond which a fall is 'tipped'")
+    args = parser.parse_args()
+    torch.set_num_threads(max(args.threads, 1))
+    policy = load_eval_policy(args.policy, seed=args.seed)
+    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad)
+    print(as_table(result), file=sys.stderr)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""How success on a training terrain falls with its difficulty, and how the episodes end.
+
+The terrain experiment evaluates every training terrain at full difficulty (c = 1) only. This
+sweep runs one terrain at several curriculum difficulties c ∈ (0, 1] on the same seeded layouts
+(episode i uses ``default_rng([seed, i])`` at every c, so the rows differ only in scale) and
+classifies each fall by the pelvis's attitude at the step it ended:
+
+* ``tipped``: |roll| or |pitch| above ``tilt_rad``: the robot is falling over;
+* ``upright``: the pelvis came within ``min_pelvis_height_m`` (0.4 m) of the terrain *under it*
+  while level, i.e. it sank or crouched, or it passed over ground higher than the feet stand on.
+  ``rise_under_pelvis_m`` is that ground's height above the lower foot sole.
+
+Squares tiles are U(0, 0.4)·c m high, as the paper states; the reference code draws U(0.1, 0.4)
+(``shared/spec/reference_code_facts.md`` §5), the same relief as U(0, 0.3): our c = 0.75.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from perceptive_biped.evaluation import experiments
+from perceptive_biped.evaluation.episodes import run_episodes
+from perceptive_biped.evaluation.policies import EvalPolicy
+from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
+
+DEFAULT_TILT_RAD = 0.5
+"""Attitude [rad] (about 29°) beyond which a fall counts as ``tipped``."""
+
+
+def failure_modes(trace: dict[str, np.ndarray], tilt_rad: float = DEFAULT_TILT_RAD) -> dict:
+    """Classify the falls of a ``run_episodes(record=True)`` trace (module docstring).
+
+    An episode fell when it is not alive at the last step and its last alive step is before the
+    episode's end. Returns the counts ``fell``, ``tipped`` and ``upright``, the fall step of each
+    fall (``fall_steps``), and the median ``rise_under_pelvis_m`` [m] of the upright falls (None
+    when there are none).
+    """
+    if not (np.isfinite(tilt_rad) and tilt_rad > 0):
+        raise ValueError(f"tilt_rad must be a positive angle [rad], got {tilt_rad!r}")
+    alive = np.asarray(trace["alive"], dtype=bool)
+    steps, episodes = alive.shape
+    # alive[t] is recorded before step t's termination is applied: the fall step is the last True
+    # entry, and an episode that fell has False after it
+    fell = ~alive[-1]
+    last = steps - 1 - np.argmax(alive[::-1], axis=0)
+    index = np.nonzero(fell)[0]
+    at = last[index]
+    roll = np.asarray(trace["pelvis_roll_rad"])[at, index]
+    pitch = np.asarray(trace["pelvis_pitch_rad"])[at, index]
+    tipped = (np.abs(roll) > tilt_rad) | (np.abs(pitch) > tilt_rad)
+    rise = np.asarray(trace["pelvis_above_feet_m"])[at, index] - np.asarray(trace["pelvis_height_m"])[at, index]
+    upright_rise = rise[~tipped]
+    return {
+        "fell": int(fell.sum()),
+        "tipped": int(tipped.sum()),
+        "upright": int((~tipped).sum()),
+        "fall_steps": at.tolist(),
+        "rise_under_pelvis_m": float(np.median(upright_rise)) if len(upright_rise) else None,
+    }
+
+
+def terrain_sweep(
+    policy: EvalPolicy,
+    terrain: str,
+    difficulties: tuple[float, ...],
+    episodes: int = 100,
+    seed: int = 0,
+    threads: int = 1,
+    tilt_rad: float = DEFAULT_TILT_RAD,
+) -> dict:
+    """Run ``episodes`` forward-1 m/s episodes of ``policy`` on ``terrain`` at each curriculum
+    difficulty (2 kHz physics, domain randomisation drawn from ``seed``, ``threads`` MuJoCo
+    threads). Returns ``{"rows": [...], ...}``: per difficulty the success rate and its standard
+    error, the mean forward speed [m/s] and the :func:`failure_modes` counts."""
+    if terrain not in TERRAIN_TYPES:
+        raise ValueError(f"unknown terrain {terrain!r}; allowed: {TERRAIN_TYPES}")
+    if not difficulties or any(not (np.isfinite(c) and 0.0 < c <= 1.0) for c in difficulties):
+        raise ValueError(f"difficulties must be a non-empty list in (0, 1], got {difficulties!r}")
+    if episodes < 2:
+        raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
+    start = time.perf_counter()
+    rows = []
+    for difficulty in difficulties:
+        # a fresh env per row: every row draws the same randomisation and recurrent start
+        env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads))
+        field = env.config.model.height_field
+        heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
+        results = run_episodes(policy, env, heights, record=True)
+        summary = results.summary()
+        modes = failure_modes(results.trace, tilt_rad)
+        rows.append(
+            {
+                "difficulty": float(difficulty),
+                "success_rate": summary["success_rate"],
+                "success_sem": summary["success_sem"],
+                "mean_speed": summary["mean_speed"],
+                **{key: modes[key] for key in ("fell", "tipped", "upright", "rise_under_pelvis_m")},
+                "median_fall_step": float(np.median(modes["fall_steps"])) if modes["fall_steps"] else None,
+            }
+        )
+    return {
+        "policy": policy.name,
+        "terrain": terrain,
+        "episodes": episodes,
+        "seed": seed,
+        "tilt_rad": tilt_rad,
+        "wall_s": round(time.perf_counter() - start, 1),
+        "rows": rows,
+    }
+
+
+def as_table(result: dict) -> str:
+    """The sweep as a fixed-width text table (success %, speed m/s, fall counts)."""
+    lines = [f"{result['policy']} on {result['terrain']}, {result['episodes']} episodes per difficulty", "   c  success      speed  tipped upright  rise_m"]
+    for row in result["rows"]:
+        rise = "-" if row["rise_under_pelvis_m"] is None else f"{row['rise_under_pelvis_m']:.2f}"
+        lines.append(
+            f"{row['difficulty']:4.2f}  {100 * row['success_rate']:3.0f} ± {100 * row['success_sem']:2.0f} %  {row['mean_speed']:5.2f}  {row['tipped']:6d} {row['upright']:7d}  {rise:>6}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,74 @@
+"""Terrain sweep: the fall classification against hand-made traces, and the sweep's rows."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from perceptive_biped.evaluation.policies import load_eval_policy
+from perceptive_biped.evaluation.terrain_sweep import as_table, failure_modes, terrain_sweep
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def hand_trace():
+    """Four episodes over five steps: one survives, one tips over at step 1 (roll 0.8 rad), one
+    pitches at step 3 (−0.6 rad), one ends level at step 2 over ground 0.25 m above its lower foot."""
+    alive = np.ones((5, 4), dtype=bool)
+    alive[2:, 1] = False
+    alive[4:, 2] = False
+    alive[3:, 3] = False
+    roll, pitch = np.zeros((5, 4)), np.zeros((5, 4))
+    roll[1, 1] = 0.8
+    pitch[3, 2] = -0.6
+    roll[2, 3], pitch[2, 3] = 0.3, 0.2  # level enough
+    height = np.full((5, 4), 0.8)
+    above_feet = np.full((5, 4), 0.8)
+    height[2, 3], above_feet[2, 3] = 0.39, 0.64
+    height[2, 0], above_feet[2, 0] = 0.1, 0.9  # the survivor's values are never read
+    return {"alive": alive, "pelvis_roll_rad": roll, "pelvis_pitch_rad": pitch, "pelvis_height_m": height, "pelvis_above_feet_m": above_feet}
+
+
+def test_falls_are_split_by_the_attitude_at_the_last_standing_step():
+    modes = failure_modes(hand_trace())
+    assert modes["fell"] == 3 and modes["tipped"] == 2 and modes["upright"] == 1
+    assert modes["fall_steps"] == [1, 3, 2]
+    assert modes["rise_under_pelvis_m"] == pytest.approx(0.25)
+    strict = failure_modes(hand_trace(), tilt_rad=0.25)  # the level fall's 0.3 rad roll now tips
+    assert strict["tipped"] == 3 and strict["rise_under_pelvis_m"] is None
+    with pytest.raises(ValueError, match="tilt_rad must be a positive angle"):
+        failure_modes(hand_trace(), tilt_rad=0.0)
+
+
+def test_a_trace_without_falls_has_no_fall_modes():
+    trace = hand_trace()
+    trace["alive"] = np.ones((5, 4), dtype=bool)
+    assert failure_modes(trace) == {"fell": 0, "tipped": 0, "upright": 0, "fall_steps": [], "rise_under_pelvis_m": None}
+
+
+def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
+    policy = load_eval_policy("zero")
+    result = terrain_sweep(policy, "squares", (0.5, 1.0), episodes=2, seed=3)
+    assert [row["difficulty"] for row in result["rows"]] == [0.5, 1.0]
+    for row in result["rows"]:
+        assert row["fell"] == row["tipped"] + row["upright"] == round(2 * (1 - row["success_rate"]))
+    assert terrain_sweep(policy, "squares", (0.5, 1.0), episodes=2, seed=3)["rows"] == result["rows"]
+    assert "squares" in as_table(result) and len(as_table(result).splitlines()) == 4
+    with pytest.raises(ValueError, match="unknown terrain 'ice'"):
+        terrain_sweep(policy, "ice", (1.0,), episodes=2)
+    with pytest.raises(ValueError, match=r"difficulties must be a non-empty list in \(0, 1\], got \(0.0,\)"):
+        terrain_sweep(policy, "squares", (0.0,), episodes=2)
+    with pytest.raises(ValueError, match="episodes must be >= 2"):
+        terrain_sweep(policy, "squares", (1.0,), episodes=1)
+
+
+def test_the_benchmark_script_prints_one_json_object():
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "terrain_sweep.py"), "--policy", "zero", "--difficulty", "1.0", "--episodes", "2"],
+        capture_output=True, text=True, check=True,
+    )
+    result = json.loads(done.stdout)
+    assert result["terrain"] == "squares" and len(result["rows"]) == 1 and "tipped" in done.stderr
