@@ -5,7 +5,9 @@
 
 The terrain experiment runs c = 1 only; this shows how far below full difficulty a policy's
 success holds, and whether its falls are tipping over or the pelvis-height criterion catching a
-level pelvis over higher ground (:mod:`perceptive_biped.evaluation.terrain_sweep`). On squares,
+level pelvis over higher ground (:mod:`perceptive_biped.evaluation.terrain_sweep`).
+``--dynamics nominal`` runs the unrandomised robot, as the reference code's benchmark did (our
+``evaluate`` draws each episode's masses, damping and friction from the training ranges). On squares,
 c = 0.75 has the reference code's tile relief (U(0.1, 0.4) m against the paper's U(0, 0.4) m).
 Prints a table on stderr and one JSON object on stdout.
 """
@@ -32,10 +34,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="MuJoCo C threads and torch threads")
     parser.add_argument("--tilt-rad", type=float, default=DEFAULT_TILT_RAD, help="roll or pitch [rad] beyond which a fall is 'tipped'")
+    parser.add_argument(
+        "--dynamics", choices=("randomized", "nominal"), default="randomized",
+        help="randomized: masses, damping and friction drawn per episode (as evaluate); nominal: the reference benchmark's unrandomised robot",
+    )
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
-    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad)
+    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized")
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))
 

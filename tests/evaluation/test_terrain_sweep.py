@@ -56,6 +56,9 @@ def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
     for row in result["rows"]:
         assert row["fell"] == row["tipped"] + row["upright"] == round(2 * (1 - row["success_rate"]))
     assert terrain_sweep(policy, "squares", (0.5, 1.0), episodes=2, seed=3)["rows"] == result["rows"]
+    assert result["dynamics"] == "randomized"
+    nominal = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, randomize=False)
+    assert nominal["dynamics"] == "nominal" and nominal["rows"][0]["mean_speed"] != result["rows"][0]["mean_speed"]
     assert "squares" in as_table(result) and len(as_table(result).splitlines()) == 4
     with pytest.raises(ValueError, match="unknown terrain 'ice'"):
         terrain_sweep(policy, "ice", (1.0,), episodes=2)
@@ -67,8 +70,9 @@ def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
 
 def test_the_benchmark_script_prints_one_json_object():
     done = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "terrain_sweep.py"), "--policy", "zero", "--difficulty", "1.0", "--episodes", "2"],
+        [sys.executable, str(ROOT / "benchmarks" / "terrain_sweep.py"), "--policy", "zero", "--difficulty", "1.0", "--episodes", "2", "--dynamics", "nominal"],
         capture_output=True, text=True, check=True,
     )
     result = json.loads(done.stdout)
-    assert result["terrain"] == "squares" and len(result["rows"]) == 1 and "tipped" in done.stderr
+    assert result["terrain"] == "squares" and len(result["rows"]) == 1 and result["dynamics"] == "nominal"
+    assert "tipped" in done.stderr and "nominal dynamics" in done.stderr

@@ -175,11 +175,17 @@ def command_profile(axis: str, steps: int = 300) -> np.ndarray:
 
 
 def _env_for(
-    policy: EvalPolicy, episodes: int, seed: int, mode: str = "nominal", extra_groups: tuple[str, ...] = (), sim: SimChoice = SimChoice()
+    policy: EvalPolicy,
+    episodes: int,
+    seed: int,
+    mode: str = "nominal",
+    extra_groups: tuple[str, ...] = (),
+    sim: SimChoice = SimChoice(),
+    randomize: bool = True,
 ) -> CassieEnv:
     groups = tuple(dict.fromkeys(policy.groups + ("proprioception",) + extra_groups))
     config = evaluation_env_config(
-        episodes, seed, groups, sim_hz=sim.sim_hz, randomize=True, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads
+        episodes, seed, groups, sim_hz=sim.sim_hz, randomize=randomize, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads
     )
     if "noisy_heights" in groups:
         config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))

@@ -69,10 +69,12 @@ def terrain_sweep(
     seed: int = 0,
     threads: int = 1,
     tilt_rad: float = DEFAULT_TILT_RAD,
+    randomize: bool = True,
 ) -> dict:
     """Run ``episodes`` forward-1 m/s episodes of ``policy`` on ``terrain`` at each curriculum
-    difficulty (2 kHz physics, domain randomisation drawn from ``seed``, ``threads`` MuJoCo
-    threads). Returns ``{"rows": [...], ...}``: per difficulty the success rate and its standard
+    difficulty (2 kHz physics, ``threads`` MuJoCo threads). ``randomize`` draws each episode's
+    masses, damping and friction from the training ranges with ``seed``, as ``evaluate`` does;
+    without it every episode runs the nominal robot, as the reference code's benchmark did. Returns ``{"rows": [...], ...}``: per difficulty the success rate and its standard
     error, the mean forward speed [m/s] and the :func:`failure_modes` counts."""
     if terrain not in TERRAIN_TYPES:
         raise ValueError(f"unknown terrain {terrain!r}; allowed: {TERRAIN_TYPES}")
@@ -84,7 +86,7 @@ def terrain_sweep(
     rows = []
     for difficulty in difficulties:
         # a fresh env per row: every row draws the same randomisation and recurrent start
-        env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads))
+        env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads), randomize=randomize)
         field = env.config.model.height_field
         heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
         results = run_episodes(policy, env, heights, record=True)
@@ -106,6 +108,7 @@ def terrain_sweep(
         "episodes": episodes,
         "seed": seed,
         "tilt_rad": tilt_rad,
+        "dynamics": "randomized" if randomize else "nominal",
         "wall_s": round(time.perf_counter() - start, 1),
         "rows": rows,
     }
@@ -113,7 +116,7 @@ def terrain_sweep(
 
 def as_table(result: dict) -> str:
     """The sweep as a fixed-width text table (success %, speed m/s, fall counts)."""
-    lines = [f"{result['policy']} on {result['terrain']}, {result['episodes']} episodes per difficulty", "   c  success      speed  tipped upright  rise_m"]
+    lines = [f"{result['policy']} on {result['terrain']}, {result['episodes']} episodes per difficulty, {result['dynamics']} dynamics", "   c  success      speed  tipped upright  rise_m"]
     for row in result["rows"]:
         rise = "-" if row["rise_under_pelvis_m"] is None else f"{row['rise_under_pelvis_m']:.2f}"
         lines.append(
