@@ -565,11 +565,14 @@ class EvaluateArgs:
     """Torch device of the envs and policies (cuda for the warp backend on a GPU)."""
     threads: int = 0
     """MuJoCo C threads and torch threads (0 = all cores; cores / processes when evaluations run side by side)."""
+    dynamics: str = "randomized"
+    """randomized: each episode's masses, damping and friction drawn from the training ranges;
+    nominal: the unrandomised robot, the reference code's benchmark protocol."""
 
 
 def run_evaluate(args: EvaluateArgs) -> dict:
     """Validate everything first, then run the experiments."""
-    from perceptive_biped.evaluation.experiments import EXPERIMENTS, parse_experiments, run_experiment, write_outputs
+    from perceptive_biped.evaluation.experiments import DYNAMICS, EXPERIMENTS, parse_experiments, run_experiment, write_outputs
     from perceptive_biped.evaluation.policies import load_eval_policy
     from perceptive_biped.evaluation.report import write_report
 
@@ -581,11 +584,13 @@ def run_evaluate(args: EvaluateArgs) -> dict:
         raise SystemExit(f"--episodes must be >= 2, got {args.episodes}")
     if args.threads < 0:
         raise SystemExit(f"--threads must be >= 0 (0 = all cores), got {args.threads}")
+    if args.dynamics not in DYNAMICS:
+        raise SystemExit(f"--dynamics must be one of {DYNAMICS}, got {args.dynamics!r}")
     limit_torch_threads(args.threads)
     policies = [load_eval_policy(spec, seed=args.seed) for spec in (args.policy or ("random",))]  # fails before simulating
     results = {}
     for name in names:
-        results[name] = run_experiment(name, policies, args.episodes, args.seed, args.sim_backend, args.device, args.threads)
+        results[name] = run_experiment(name, policies, args.episodes, args.seed, args.sim_backend, args.device, args.threads, dynamics=args.dynamics)
         for path in write_outputs(results[name], args.out):
             print(path)
     if names == EXPERIMENTS:

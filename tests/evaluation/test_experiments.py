@@ -267,3 +267,31 @@ def test_a_run_directory_loads_its_latest_checkpoint(tiny_teacher):
     assert policy.name == checkpoint.name and policy.kind == "teacher"
     with pytest.raises(CheckpointError):
         load_eval_policy(checkpoint.parent)  # checkpoints/ itself is neither
+
+
+def test_nominal_dynamics_run_the_unrandomised_robot_and_do_not_merge_with_randomised_runs(tmp_path):
+    from perceptive_biped.cli import EvaluateArgs, ReportArgs, run_evaluate, run_report
+    from perceptive_biped.evaluation.experiments import merge_results
+
+    zero = [load_eval_policy("zero")]
+    nominal = run_experiment("terrain", zero, episodes=2, dynamics="nominal")
+    randomized = run_experiment("terrain", zero, episodes=2)
+    assert nominal["dynamics"] == "nominal" and randomized["dynamics"] == "randomized"
+    # on flat ground nothing but the randomisation tells two episodes apart
+    flat = {r["dynamics"]: next(row for row in r["results"] if row["condition"] == "flat") for r in (nominal, randomized)}
+    assert flat["nominal"]["speed_sem"] == 0.0 < flat["randomized"]["speed_sem"]
+    hills = {r["dynamics"]: next(row for row in r["results"] if row["condition"] == "hills") for r in (nominal, randomized)}
+    assert hills["nominal"]["mean_speed"] != hills["randomized"]["mean_speed"]
+    with pytest.raises(ValueError, match=r"unknown dynamics 'light'; allowed: \('randomized', 'nominal'\)"):
+        run_experiment("terrain", zero, episodes=2, dynamics="light")
+    renamed = json.loads(json.dumps(randomized).replace('"zero"', '"other"'))
+    with pytest.raises(ValueError, match="cannot merge terrain results with dynamics nominal and randomized"):
+        merge_results([{"terrain": nominal}, {"terrain": renamed}])
+    older = {key: value for key, value in renamed.items() if key != "dynamics"}  # written before the option: randomised
+    assert len(merge_results([{"terrain": randomized}, {"terrain": older}])["terrain"]["results"]) == 2 * len(randomized["results"])
+    write_outputs(nominal, tmp_path / "nominal")
+    report = run_report(ReportArgs(from_=(tmp_path / "nominal",), out=tmp_path / "merged")).read_text()
+    assert "on the nominal robot" in report and "nominal dynamics" in report
+    with pytest.raises(SystemExit, match=r"--dynamics must be one of \('randomized', 'nominal'\), got 'light'"):
+        run_evaluate(EvaluateArgs(policy=("zero",), experiment="terrain", episodes=2, dynamics="light", out=tmp_path / "bad"))
+    assert not (tmp_path / "bad").exists()

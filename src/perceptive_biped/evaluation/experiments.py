@@ -32,18 +32,24 @@ STEP_HEIGHTS_M = tuple(round(0.05 * k, 2) for k in range(1, 11))
 TRENCH_WIDTHS_M = tuple(round(0.05 * k, 2) for k in range(1, 11))
 STAIR_RISES_M = tuple(round(0.06 + 0.02 * k, 2) for k in range(8))
 COMMAND_AXES = ("v_x", "v_y", "omega_z")
+DYNAMICS = ("randomized", "nominal")
+"""Robot dynamics of an evaluation: masses, damping and friction drawn per episode from the
+training ranges, or the nominal robot (see :func:`run_experiment`)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class SimChoice:
     """Physics an experiment runs on: backend (``mujoco``/``warp``), torch device, MuJoCo C
     threads (0 = all cores; give cores / processes when several evaluations share a machine) and
-    physics rate [Hz] (the paper's 2 kHz; other rates only for sensitivity checks)."""
+    physics rate [Hz] (the paper's 2 kHz; other rates only for sensitivity checks) and dynamics."""
 
     backend: str = "mujoco"
     device: str = "cpu"
     threads: int = 0
     sim_hz: float = 2000.0
+    randomize: bool = True
+    """Draw each episode's masses, damping and friction from the training ranges (``randomized``
+    dynamics, the default); False runs the nominal robot, as the reference code's benchmark did."""
 
 
 def parse_experiments(spec: str) -> tuple[str, ...]:
@@ -60,12 +66,18 @@ def parse_experiments(spec: str) -> tuple[str, ...]:
     return tuple(n for n in EXPERIMENTS if n in names)
 
 
+def dynamics_of(result: dict) -> str:
+    """The dynamics an experiment result ran under; results written before the option existed
+    ran ``randomized``."""
+    return result.get("dynamics", "randomized")
+
+
 def merge_results(parts: list[dict[str, dict]]) -> dict[str, dict]:
     """Merge experiment results of separate ``evaluate`` runs (e.g. one process per policy or per
     experiment) into one result per experiment with every policy's rows side by side.
 
-    Runs of the same experiment must share ``episodes`` and ``seed`` and hold different policies
-    (a ValueError names the clash); ``wall_s`` is summed.
+    Runs of the same experiment must share ``episodes``, ``seed`` and dynamics and hold different
+    policies (a ValueError names the clash); ``wall_s`` is summed.
     """
     merged: dict[str, dict] = {}
     for part in parts:
@@ -74,9 +86,13 @@ def merge_results(parts: list[dict[str, dict]]) -> dict[str, dict]:
                 merged[name] = copy.deepcopy(result)
                 continue
             into = merged[name]
-            for key in ("episodes", "seed"):
-                if into.get(key) != result.get(key):
-                    raise ValueError(f"cannot merge {name} results with {key} {into.get(key)} and {result.get(key)}")
+            for key, ours, theirs in (
+                ("episodes", into.get("episodes"), result.get("episodes")),
+                ("seed", into.get("seed"), result.get("seed")),
+                ("dynamics", dynamics_of(into), dynamics_of(result)),
+            ):
+                if ours != theirs:
+                    raise ValueError(f"cannot merge {name} results with {key} {ours} and {theirs}")
             policies = {r["policy"] for r in into["results"]} | set(into.get("denoise", {}))
             clash = policies & ({r["policy"] for r in result["results"]} | set(result.get("denoise", {})))
             if clash:
@@ -181,11 +197,10 @@ def _env_for(
     mode: str = "nominal",
     extra_groups: tuple[str, ...] = (),
     sim: SimChoice = SimChoice(),
-    randomize: bool = True,
 ) -> CassieEnv:
     groups = tuple(dict.fromkeys(policy.groups + ("proprioception",) + extra_groups))
     config = evaluation_env_config(
-        episodes, seed, groups, sim_hz=sim.sim_hz, randomize=randomize, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads
+        episodes, seed, groups, sim_hz=sim.sim_hz, randomize=sim.randomize, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads
     )
     if "noisy_heights" in groups:
         config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))
@@ -206,13 +221,20 @@ def run_experiment(
     device: str = "cpu",
     threads: int = 0,
     progress: bool = True,
+    dynamics: str = "randomized",
 ) -> dict:
     """Run experiment ``name`` for every policy on ``sim_backend`` physics (``threads`` MuJoCo C
     threads, 0 = all cores) with env and policy on ``device``; returns ``{"results": rows, ...}``.
-    ``progress`` shows a bar over (policy, condition) pairs on stderr."""
+    ``dynamics`` is one of ``DYNAMICS``: ``randomized`` draws each episode's masses, damping and
+    friction from the training ranges, ``nominal`` runs the unrandomised robot (the reference
+    benchmark's protocol; a deterministic policy's episodes on one obstacle then differ by
+    floating-point rounding only, a student's also by its height noise). ``progress`` shows a bar over (policy,
+    condition) pairs on stderr."""
     from tqdm import tqdm
 
-    sim = SimChoice(sim_backend, device, threads)
+    if dynamics not in DYNAMICS:
+        raise ValueError(f"unknown dynamics {dynamics!r}; allowed: {DYNAMICS}")
+    sim = SimChoice(sim_backend, device, threads, randomize=dynamics == "randomized")
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; allowed: {EXPERIMENTS + ('all',)}")
     if episodes < 2:
@@ -262,7 +284,7 @@ def run_experiment(
                 rows.append(row)
                 bar.update()
     bar.close()
-    return {"experiment": name, "episodes": episodes, "seed": seed, "wall_s": round(time.perf_counter() - start, 1), "results": rows, **extra}
+    return {"experiment": name, "episodes": episodes, "seed": seed, "dynamics": dynamics, "wall_s": round(time.perf_counter() - start, 1), "results": rows, **extra}
 
 
 def _denoise(policy: EvalPolicy, episodes: int, seed: int, sim: SimChoice = SimChoice()) -> dict:

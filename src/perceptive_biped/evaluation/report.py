@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from perceptive_biped.evaluation.experiments import dynamics_of
+
 PAPER_RESULTS = {
     "terrain": "Near-perfect success on every terrain but stairs for the exteroceptive policy; the baseline is near 100 % on hills and flat and worse on quantized hills, edges and squares, and worst on stairs. The exteroceptive policy is faster everywhere but on stairs.",
     "step": "The exteroceptive policy reliably steps up to 30 cm; the baseline starts to fail at 20 cm.",
@@ -169,7 +171,14 @@ def _fmt(value, sem=None) -> str:
 def write_report(results: dict[str, dict], out_dir: Path) -> Path:
     """Assemble ``out_dir/report.md`` from experiment results (as written by ``write_outputs``)."""
     lines = ["# Evaluation report", ""]
-    lines.append("Success = no fall in the 300-step episode (the paper's metric); pass = success and the pelvis ended beyond the obstacle's far edge. Values are means ± standard errors over exactly N episodes per condition, each with its own domain randomisation; students see nominal noise.")
+    dynamics = sorted({dynamics_of(result) for result in results.values()})
+    if dynamics == ["nominal"]:
+        protocol = "on the nominal robot (no domain randomisation, the reference code's benchmark protocol: a deterministic teacher or baseline has nothing but floating-point rounding to vary its episodes on one obstacle, only a student's height noise differs)"
+    elif dynamics == ["randomized"]:
+        protocol = "each with its own domain randomisation"
+    else:
+        protocol = "with the dynamics given per experiment below"
+    lines.append(f"Success = no fall in the 300-step episode (the paper's metric); pass = success and the pelvis ended beyond the obstacle's far edge. Values are means ± standard errors over exactly N episodes per condition, {protocol}; students see nominal noise.")
     lines.append("")
     lines += headline_table(results)
     lines += success_matrix(results)
@@ -177,7 +186,7 @@ def write_report(results: dict[str, dict], out_dir: Path) -> Path:
         lines += comparison_table(results, policy, against)
     for name, result in results.items():
         lines += [f"## {name}", "", f"*Paper:* {PAPER_RESULTS.get(name, '')}", ""]
-        lines.append(f"Episodes per condition: {result['episodes']}; wall time {result['wall_s']} s.")
+        lines.append(f"Episodes per condition: {result['episodes']}; {dynamics_of(result)} dynamics; wall time {result['wall_s']} s.")
         lines.append("")
         for figure in (f"{name}.png",):
             if (Path(out_dir) / figure).exists():

@@ -86,7 +86,7 @@ def terrain_sweep(
     rows = []
     for difficulty in difficulties:
         # a fresh env per row: every row draws the same randomisation and recurrent start
-        env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads), randomize=randomize)
+        env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads, randomize=randomize))
         field = env.config.model.height_field
         heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
         results = run_episodes(policy, env, heights, record=True)
