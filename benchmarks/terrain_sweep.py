@@ -7,7 +7,8 @@ The terrain experiment runs c = 1 only; this shows how far below full difficulty
 success holds, and whether its falls are tipping over or the pelvis-height criterion catching a
 level pelvis over higher ground (:mod:`perceptive_biped.evaluation.terrain_sweep`).
 ``--dynamics nominal`` runs the unrandomised robot, as the reference code's benchmark did (our
-``evaluate`` draws each episode's masses, damping and friction from the training ranges). On squares,
+``evaluate`` draws each episode's masses, damping and friction from the training ranges);
+``--only damping`` (or ``mass``, ``friction``) draws that factor alone. On squares,
 c = 0.75 has the reference code's tile relief (U(0.1, 0.4) m against the paper's U(0, 0.4) m).
 Prints a table on stderr and one JSON object on stdout.
 """
@@ -21,7 +22,7 @@ import sys
 import torch
 
 from perceptive_biped.evaluation.policies import load_eval_policy
-from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, as_table, terrain_sweep
+from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, RANDOMIZED_FACTORS, as_table, terrain_sweep
 
 
 def main() -> None:
@@ -38,10 +39,11 @@ def main() -> None:
         "--dynamics", choices=("randomized", "nominal"), default="randomized",
         help="randomized: masses, damping and friction drawn per episode (as evaluate); nominal: the reference benchmark's unrandomised robot",
     )
+    parser.add_argument("--only", choices=RANDOMIZED_FACTORS, help="randomise this factor alone (the others nominal)")
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
-    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized")
+    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only)
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))
 

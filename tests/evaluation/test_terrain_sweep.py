@@ -76,3 +76,29 @@ def test_the_benchmark_script_prints_one_json_object():
     result = json.loads(done.stdout)
     assert result["terrain"] == "squares" and len(result["rows"]) == 1 and result["dynamics"] == "nominal"
     assert "tipped" in done.stderr and "nominal dynamics" in done.stderr
+
+
+def test_one_factor_alone_is_drawn_and_the_others_stay_nominal():
+    import dataclasses
+
+    from perceptive_biped.env.config import DomainRandomizationConfig
+    from perceptive_biped.evaluation.experiments import SimChoice, _env_for
+
+    only_friction = dataclasses.replace(DomainRandomizationConfig(), damping_scale=(1.0, 1.0), mass_scale=(1.0, 1.0))
+    env = _env_for(load_eval_policy("zero"), 4, 0, sim=SimChoice(randomization=only_friction))
+    env.reset()
+    nominal = env.cassie.nominal
+    friction = []
+    for model in env.physics.models:  # MuJoCo's own per-env models
+        np.testing.assert_array_equal(model.body_mass, nominal["body_mass"])
+        np.testing.assert_array_equal(model.dof_damping, nominal["dof_damping"])
+        ratio = model.geom_friction / nominal["geom_friction"]
+        assert np.allclose(ratio, ratio[0, 0]) and 0.5 <= ratio[0, 0] <= 1.1
+        friction.append(ratio[0, 0])
+    assert len(set(friction)) == 4  # one draw per env
+    sweep = terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="friction")
+    assert sweep["dynamics"] == "friction only"
+    with pytest.raises(ValueError, match=r"only must be one of \('damping', 'mass', 'friction'\).*got 'ice'"):
+        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="ice")
+    with pytest.raises(ValueError, match="with randomised dynamics, got 'mass' \\(randomize=False\\)"):
+        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, randomize=False, only="mass")

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from perceptive_biped.env.cassie_env import CassieEnv
+from perceptive_biped.env.config import DomainRandomizationConfig
 from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
 from perceptive_biped.sensing.noise import NOISE_MODES, HeightNoiseConfig
@@ -50,6 +51,8 @@ class SimChoice:
     randomize: bool = True
     """Draw each episode's masses, damping and friction from the training ranges (``randomized``
     dynamics, the default); False runs the nominal robot, as the reference code's benchmark did."""
+    randomization: DomainRandomizationConfig | None = None
+    """Other ranges to draw from when ``randomize`` is on (None: the training ranges)."""
 
 
 def parse_experiments(spec: str) -> tuple[str, ...]:
@@ -202,6 +205,8 @@ def _env_for(
     config = evaluation_env_config(
         episodes, seed, groups, sim_hz=sim.sim_hz, randomize=sim.randomize, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads
     )
+    if sim.randomize and sim.randomization is not None:
+        config = dataclasses.replace(config, randomization=dataclasses.replace(sim.randomization, enabled=True))
     if "noisy_heights" in groups:
         config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))
     return CassieEnv(config, auto_reset=False)

@@ -16,14 +16,19 @@ Squares tiles are U(0, 0.4)·c m high, as the paper states; the reference code d
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
+from perceptive_biped.env.config import DomainRandomizationConfig
 from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
 from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
+
+RANDOMIZED_FACTORS = ("damping", "mass", "friction")
+"""Factors of the domain randomisation that ``terrain_sweep(only=...)`` can draw alone."""
 
 DEFAULT_TILT_RAD = 0.5
 """Attitude [rad] (about 29°) beyond which a fall counts as ``tipped``."""
@@ -70,11 +75,14 @@ def terrain_sweep(
     threads: int = 1,
     tilt_rad: float = DEFAULT_TILT_RAD,
     randomize: bool = True,
+    only: str | None = None,
 ) -> dict:
     """Run ``episodes`` forward-1 m/s episodes of ``policy`` on ``terrain`` at each curriculum
     difficulty (2 kHz physics, ``threads`` MuJoCo threads). ``randomize`` draws each episode's
     masses, damping and friction from the training ranges with ``seed``, as ``evaluate`` does;
-    without it every episode runs the nominal robot, as the reference code's benchmark did. Returns ``{"rows": [...], ...}``: per difficulty the success rate and its standard
+    without it every episode runs the nominal robot, as the reference code's benchmark did.
+    ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
+    the other two nominal, to see which one costs the success. Returns ``{"rows": [...], ...}``: per difficulty the success rate and its standard
     error, the mean forward speed [m/s] and the :func:`failure_modes` counts."""
     if terrain not in TERRAIN_TYPES:
         raise ValueError(f"unknown terrain {terrain!r}; allowed: {TERRAIN_TYPES}")
@@ -82,11 +90,19 @@ def terrain_sweep(
         raise ValueError(f"difficulties must be a non-empty list in (0, 1], got {difficulties!r}")
     if episodes < 2:
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
+    if only is not None and (only not in RANDOMIZED_FACTORS or not randomize):
+        raise ValueError(f"only must be one of {RANDOMIZED_FACTORS} with randomised dynamics, got {only!r} (randomize={randomize})")
+    ranges = None
+    if only is not None:
+        training = DomainRandomizationConfig()
+        nominal = {f"{factor}_scale": (1.0, 1.0) for factor in RANDOMIZED_FACTORS if factor != only}
+        ranges = dataclasses.replace(training, **nominal)
+    sim = experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges)
     start = time.perf_counter()
     rows = []
     for difficulty in difficulties:
         # a fresh env per row: every row draws the same randomisation and recurrent start
-        env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads, randomize=randomize))
+        env = experiments._env_for(policy, episodes, seed, sim=sim)
         field = env.config.model.height_field
         heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
         results = run_episodes(policy, env, heights, record=True)
@@ -108,7 +124,7 @@ def terrain_sweep(
         "episodes": episodes,
         "seed": seed,
         "tilt_rad": tilt_rad,
-        "dynamics": "randomized" if randomize else "nominal",
+        "dynamics": ("randomized" if only is None else f"{only} only") if randomize else "nominal",
         "wall_s": round(time.perf_counter() - start, 1),
         "rows": rows,
     }
