@@ -37,6 +37,11 @@ def test_falls_are_split_by_the_attitude_at_the_last_standing_step():
     assert modes["fell"] == 3 and modes["tipped"] == 2 and modes["upright"] == 1
     assert modes["fall_steps"] == [1, 3, 2]
     assert modes["rise_under_pelvis_m"] == pytest.approx(0.25)
+    # the level episode ended by a time-out (off the field), not a fall
+    timed_out = failure_modes(hand_trace(), fell=np.array([False, True, True, False]))
+    assert timed_out["fell"] == timed_out["tipped"] == 2 and timed_out["rise_under_pelvis_m"] is None
+    with pytest.raises(ValueError, match=r"fell must have one entry per episode \(4\), got shape \(3,\)"):
+        failure_modes(hand_trace(), fell=np.array([True, False, True]))
     strict = failure_modes(hand_trace(), tilt_rad=0.25)  # the level fall's 0.3 rad roll now tips
     assert strict["tipped"] == 3 and strict["rise_under_pelvis_m"] is None
     with pytest.raises(ValueError, match="tilt_rad must be a positive angle"):

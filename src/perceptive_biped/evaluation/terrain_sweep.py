@@ -34,11 +34,12 @@ DEFAULT_TILT_RAD = 0.5
 """Attitude [rad] (about 29°) beyond which a fall counts as ``tipped``."""
 
 
-def failure_modes(trace: dict[str, np.ndarray], tilt_rad: float = DEFAULT_TILT_RAD) -> dict:
+def failure_modes(trace: dict[str, np.ndarray], fell: np.ndarray | None = None, tilt_rad: float = DEFAULT_TILT_RAD) -> dict:
     """Classify the falls of a ``run_episodes(record=True)`` trace (module docstring).
 
-    An episode fell when it is not alive at the last step and its last alive step is before the
-    episode's end. Returns the counts ``fell``, ``tipped`` and ``upright``, the fall step of each
+    ``fell`` (N,) marks the episodes that fell (``~results.success``); without it every episode
+    that ended before the last step counts, which would include an early time-out (a pelvis off
+    the field). Returns the counts ``fell``, ``tipped`` and ``upright``, the fall step of each
     fall (``fall_steps``), and the median ``rise_under_pelvis_m`` [m] of the upright falls (None
     when there are none).
     """
@@ -46,9 +47,11 @@ def failure_modes(trace: dict[str, np.ndarray], tilt_rad: float = DEFAULT_TILT_R
         raise ValueError(f"tilt_rad must be a positive angle [rad], got {tilt_rad!r}")
     alive = np.asarray(trace["alive"], dtype=bool)
     steps, episodes = alive.shape
-    # alive[t] is recorded before step t's termination is applied: the fall step is the last True
-    # entry, and an episode that fell has False after it
-    fell = ~alive[-1]
+    # alive[t] is recorded before step t's termination is applied: an episode's last step is its
+    # last True entry, and one that ended early has False after it
+    fell = ~alive[-1] if fell is None else np.asarray(fell, dtype=bool)
+    if fell.shape != (episodes,):
+        raise ValueError(f"fell must have one entry per episode ({episodes}), got shape {fell.shape}")
     last = steps - 1 - np.argmax(alive[::-1], axis=0)
     index = np.nonzero(fell)[0]
     at = last[index]
@@ -82,8 +85,9 @@ def terrain_sweep(
     masses, damping and friction from the training ranges with ``seed``, as ``evaluate`` does;
     without it every episode runs the nominal robot, as the reference code's benchmark did.
     ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
-    the other two nominal, to see which one costs the success. Returns ``{"rows": [...], ...}``: per difficulty the success rate and its standard
-    error, the mean forward speed [m/s] and the :func:`failure_modes` counts."""
+    the other two nominal, to see which one costs the success. Returns ``{"rows": [...], ...}``:
+    per difficulty the success rate and its standard error, the mean forward speed [m/s] and the
+    :func:`failure_modes` counts."""
     if terrain not in TERRAIN_TYPES:
         raise ValueError(f"unknown terrain {terrain!r}; allowed: {TERRAIN_TYPES}")
     if not difficulties or any(not (np.isfinite(c) and 0.0 < c <= 1.0) for c in difficulties):
@@ -107,7 +111,7 @@ def terrain_sweep(
         heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
         results = run_episodes(policy, env, heights, record=True)
         summary = results.summary()
-        modes = failure_modes(results.trace, tilt_rad)
+        modes = failure_modes(results.trace, ~results.success, tilt_rad)
         rows.append(
             {
                 "difficulty": float(difficulty),
