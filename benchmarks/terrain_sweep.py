@@ -21,6 +21,7 @@ import sys
 
 import torch
 
+from perceptive_biped.evaluation.experiments import DYNAMICS
 from perceptive_biped.evaluation.policies import load_eval_policy
 from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, RANDOMIZED_FACTORS, as_table, terrain_sweep
 
@@ -36,7 +37,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="MuJoCo C threads and torch threads")
     parser.add_argument("--tilt-rad", type=float, default=DEFAULT_TILT_RAD, help="roll or pitch [rad] beyond which a fall is 'tipped'")
     parser.add_argument(
-        "--dynamics", choices=("randomized", "nominal"), default="randomized",
+        "--dynamics", choices=DYNAMICS, default="randomized",
         help="randomized: masses, damping and friction drawn per episode (as evaluate); nominal: the reference benchmark's unrandomised robot",
     )
     parser.add_argument("--only", choices=RANDOMIZED_FACTORS, help="randomise this factor alone (the others nominal)")
