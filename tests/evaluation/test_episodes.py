@@ -37,6 +37,29 @@ def test_randomised_evaluation_episodes_differ_and_are_seeded():
     assert len(np.unique(a)) == 4
 
 
+def test_each_episodes_randomisation_factors_are_those_of_its_mujoco_model():
+    env = CassieEnv(evaluation_env_config(3, 2, ("proprioception",), randomize=True), auto_reset=True)
+    results = run_episodes(StandStill(), env)
+    nominal = env.cassie.nominal
+    assert results.randomization_factors.shape == (3, 4)
+    # the zero policy falls, and auto-reset redraws the models: the factors are the episode's own
+    assert not results.success.all() and not np.allclose(env.randomization_factors.numpy(), results.randomization_factors)
+    again = CassieEnv(evaluation_env_config(3, 2, ("proprioception",), randomize=True), auto_reset=False)
+    again.reset()
+    pelvis = again.cassie.indices.pelvis_body
+    for i, model in enumerate(again.physics.models):
+        friction, mass, pelvis_mass, damping = results.randomization_factors[i]
+        assert np.allclose(model.geom_friction / nominal["geom_friction"], friction, rtol=1e-6)
+        # the env's mean also counts the massless world body's (unobservable) factor: one of nbody
+        nbody = len(nominal["body_mass"])
+        assert abs(np.mean(model.body_mass[1:] / nominal["body_mass"][1:]) - mass) <= 1.2 / nbody
+        assert np.isclose(model.body_mass[pelvis] / nominal["body_mass"][pelvis], pelvis_mass, rtol=1e-6)
+        damped = nominal["dof_damping"] > 0
+        assert np.isclose(np.mean(model.dof_damping[damped] / nominal["dof_damping"][damped]), damping, rtol=1e-5)
+    plain = run_episodes(StandStill(), CassieEnv(evaluation_env_config(2, 0, ("proprioception",)), auto_reset=False))
+    np.testing.assert_array_equal(plain.randomization_factors, np.ones((2, 4)))
+
+
 def test_pass_requires_ending_beyond_the_obstacle():
     env = CassieEnv(evaluation_env_config(2, 0, ("proprioception",)), auto_reset=False)
     terrain = step_terrain(0.1, env.config.model.height_field)

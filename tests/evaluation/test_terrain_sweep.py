@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from perceptive_biped.evaluation.policies import load_eval_policy
-from perceptive_biped.evaluation.terrain_sweep import as_table, failure_modes, terrain_sweep
+from perceptive_biped.evaluation.terrain_sweep import as_table, failure_modes, success_by_factor, terrain_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -64,7 +64,9 @@ def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
     assert result["dynamics"] == "randomized"
     nominal = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, randomize=False)
     assert nominal["dynamics"] == "nominal" and nominal["rows"][0]["mean_speed"] != result["rows"][0]["mean_speed"]
-    assert "squares" in as_table(result) and len(as_table(result).splitlines()) == 4
+    # header, then per difficulty one line and one per randomised factor (four); nominal has none
+    assert "squares" in as_table(result) and len(as_table(result).splitlines()) == 2 + 2 * (1 + 4)
+    assert "friction_factor: " in as_table(result) and len(as_table(nominal).splitlines()) == 3
     with pytest.raises(ValueError, match="unknown terrain 'ice'"):
         terrain_sweep(policy, "ice", (1.0,), episodes=2)
     with pytest.raises(ValueError, match=r"difficulties must be a non-empty list in \(0, 1\], got \(0.0,\)"):
@@ -103,7 +105,28 @@ def test_one_factor_alone_is_drawn_and_the_others_stay_nominal():
     assert len(set(friction)) == 4  # one draw per env
     sweep = terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="friction")
     assert sweep["dynamics"] == "friction only"
+    assert set(sweep["rows"][0]["success_by_factor"]) == {"friction_factor"}  # the only factor drawn
     with pytest.raises(ValueError, match=r"only must be one of \('damping', 'mass', 'friction'\).*got 'ice'"):
         terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="ice")
     with pytest.raises(ValueError, match="with randomised dynamics, got 'mass' \\(randomize=False\\)"):
         terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, randomize=False, only="mass")
+
+
+def test_success_by_factor_splits_the_episodes_into_equal_count_groups_of_each_varied_factor():
+    success = np.array([False, True, True, False, True, True])
+    friction = np.array([0.5, 1.0, 0.9, 0.6, 0.7, 1.1])
+    factors = np.ones((6, 4))
+    factors[:, 0] = friction
+    factors[:, 2] = [1.2, 1.2, 1.2, 1.2, 1.2, 1.3]  # pelvis mass varies; mean mass and damping do not
+    groups = success_by_factor(success, factors)
+    assert set(groups) == {"friction_factor", "pelvis_mass_factor"}
+    # sorted by friction: (0.5 F, 0.6 F), (0.7 T, 0.9 T), (1.0 T, 1.1 T)
+    assert [(g["low"], g["high"], g["episodes"], g["success_rate"]) for g in groups["friction_factor"]] == [
+        (0.5, 0.6, 2, 0.0), (0.7, 0.9, 2, 1.0), (1.0, 1.1, 2, 1.0)
+    ]
+    assert sum(g["episodes"] for g in groups["pelvis_mass_factor"]) == 6
+    assert success_by_factor(success, np.ones((6, 4))) == {}
+    with pytest.raises(ValueError, match=r"factors must be \(6, 4\), got \(6, 3\)"):
+        success_by_factor(success, np.ones((6, 3)))
+    with pytest.raises(ValueError, match=r"bins must lie in \[1, 6\].*got 7"):
+        success_by_factor(success, factors, bins=7)

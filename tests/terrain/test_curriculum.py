@@ -51,6 +51,24 @@ def test_fixed_mode_and_state_round_trip_through_json():
         resize_curriculum_state(source.state_dict(), 0)
 
 
+def test_a_fork_into_fixed_mode_keeps_the_step_count_and_pins_every_level():
+    source = TerrainCurriculum(TerrainConfig(curriculum="adaptive_per_terrain", initial_difficulty=0.3), num_envs=3)
+    source.levels[1, TERRAIN_TYPES.index("squares")] = 0.8
+    source.set_env_steps(5678)
+    pinned = TerrainCurriculum(TerrainConfig(curriculum="fixed", fixed_difficulty=1.0), num_envs=3)
+    pinned.load_state_dict(json.loads(json.dumps(source.state_dict())))
+    assert pinned.env_steps == 5678 and torch.all(pinned.difficulty == 1.0)
+    pinned.draw_for_reset(torch.arange(3), np.random.default_rng(0))
+    pinned.episode_end(torch.arange(3), torch.tensor([False] * 3), torch.tensor([True] * 3))
+    assert torch.all(pinned.difficulty == 1.0)  # falls no longer lower it
+    assert pinned.state_dict()["curriculum"] == "fixed"
+    broken = {**source.state_dict(), "env_steps": -1}
+    with pytest.raises(ValueError, match="env_steps"):
+        TerrainCurriculum(TerrainConfig(curriculum="fixed"), num_envs=3).load_state_dict(broken)
+    with pytest.raises(ValueError, match="mode"):  # a pinned run has no levels to adapt from
+        TerrainCurriculum(TerrainConfig(curriculum="adaptive"), num_envs=3).load_state_dict(pinned.state_dict())
+
+
 def test_per_terrain_levels_move_only_for_the_terrain_of_the_episode():
     hills, squares = TERRAIN_TYPES.index("hills"), TERRAIN_TYPES.index("squares")
     curriculum = TerrainCurriculum(TerrainConfig(curriculum="adaptive_per_terrain", initial_difficulty=0.5), num_envs=2)

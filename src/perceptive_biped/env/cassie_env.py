@@ -69,6 +69,8 @@ PRIVILEGED_LAYOUT = (
     ("damping_factor", 1, "mean damping randomisation factor (damped DOFs)"),
 )
 """Name, size and meaning of each block of the critic-only ``privileged`` group."""
+RANDOMIZATION_FACTOR_NAMES = ("friction_factor", "mass_factor", "pelvis_mass_factor", "damping_factor")
+"""Columns of ``CassieEnv.randomization_factors`` (N, 4), the last four privileged blocks."""
 PRIVILEGED_DIM = sum(size for _, size, _ in PRIVILEGED_LAYOUT)
 GROUP_DIMS = {
     "proprioception": PROPRIOCEPTION_DIM,

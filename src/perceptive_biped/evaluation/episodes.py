@@ -59,6 +59,9 @@ class EpisodeResults:
     mean_abs_torque: np.ndarray
     length_steps: np.ndarray
     trace: dict[str, np.ndarray] | None = None
+    randomization_factors: np.ndarray | None = None
+    """(N, 4) each episode's domain-randomisation factors, columns ``RANDOMIZATION_FACTOR_NAMES``
+    (friction, mean body mass, pelvis mass, mean damping; all 1 on the nominal robot)."""
 
     def summary(self) -> dict[str, float]:
         """Means and standard errors of the mean."""
@@ -137,6 +140,8 @@ def run_episodes(
         env.set_terrain(np.arange(n), heights if heights.ndim == 3 else np.repeat(heights[None], n, axis=0))
     policy.to(env.device)
     obs = env.reset()
+    # read now: with auto-reset on, an env that falls redraws them for an episode nobody counts
+    factors = env.randomization_factors.cpu().numpy().copy()
     policy.reset(n)
     device = env.device
     alive = torch.ones(n, dtype=torch.bool, device=device)
@@ -188,6 +193,7 @@ def run_episodes(
         mean_speed=(speed_sum / steps.clamp(min=1)).cpu().numpy(),
         mean_abs_torque=(torque_sum / steps.clamp(min=1)).cpu().numpy(),
         length_steps=steps.cpu().numpy(),
+        randomization_factors=factors,
     )
     if record:
         results.trace = {k: np.stack(v) for k, v in trace.items()}

@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from perceptive_biped.env.config import DomainRandomizationConfig
+from perceptive_biped.env.cassie_env import RANDOMIZATION_FACTOR_NAMES
 from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
@@ -69,6 +70,30 @@ def failure_modes(trace: dict[str, np.ndarray], fell: np.ndarray | None = None, 
     }
 
 
+def success_by_factor(success: np.ndarray, factors: np.ndarray, bins: int = 3) -> dict[str, list[dict]]:
+    """Success rate within ``bins`` equal-count groups of episodes sorted by each randomisation
+    factor (``factors`` (N, 4), columns ``RANDOMIZATION_FACTOR_NAMES``), for the factors that vary.
+    Each group: its lowest and highest factor, episode count and success rate. A factor that was
+    not randomised (all equal) is left out."""
+    success = np.asarray(success, dtype=bool)
+    factors = np.asarray(factors, dtype=float)
+    if factors.shape != (len(success), len(RANDOMIZATION_FACTOR_NAMES)):
+        raise ValueError(f"factors must be ({len(success)}, {len(RANDOMIZATION_FACTOR_NAMES)}), got {factors.shape}")
+    if not 1 <= bins <= len(success):
+        raise ValueError(f"bins must lie in [1, {len(success)}] (the episode count), got {bins}")
+    out = {}
+    for column, name in enumerate(RANDOMIZATION_FACTOR_NAMES):
+        values = factors[:, column]
+        if np.ptp(values) == 0:
+            continue
+        groups = np.array_split(np.argsort(values, kind="stable"), bins)
+        out[name] = [
+            {"low": float(values[g].min()), "high": float(values[g].max()), "episodes": int(len(g)), "success_rate": float(success[g].mean())}
+            for g in groups
+        ]
+    return out
+
+
 def terrain_sweep(
     policy: EvalPolicy,
     terrain: str,
@@ -87,7 +112,7 @@ def terrain_sweep(
     ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
     the other two nominal, to see which one costs the success. Returns ``{"rows": [...], ...}``:
     per difficulty the success rate and its standard error, the mean forward speed [m/s] and the
-    :func:`failure_modes` counts."""
+    :func:`failure_modes` counts, and :func:`success_by_factor` (terciles of each randomised factor)."""
     if terrain not in TERRAIN_TYPES:
         raise ValueError(f"unknown terrain {terrain!r}; allowed: {TERRAIN_TYPES}")
     if not difficulties or any(not (np.isfinite(c) and 0.0 < c <= 1.0) for c in difficulties):
@@ -120,6 +145,7 @@ def terrain_sweep(
                 "mean_speed": summary["mean_speed"],
                 **{key: modes[key] for key in ("fell", "tipped", "upright", "rise_under_pelvis_m")},
                 "median_fall_step": float(np.median(modes["fall_steps"])) if modes["fall_steps"] else None,
+                "success_by_factor": success_by_factor(results.success, results.randomization_factors, bins=min(3, episodes)),
             }
         )
     return {
@@ -142,4 +168,7 @@ def as_table(result: dict) -> str:
         lines.append(
             f"{row['difficulty']:4.2f}  {100 * row['success_rate']:3.0f} ± {100 * row['success_sem']:2.0f} %  {row['mean_speed']:5.2f}  {row['tipped']:6d} {row['upright']:7d}  {rise:>6}"
         )
+        for name, groups in row.get("success_by_factor", {}).items():
+            terciles = ", ".join(f"{g['low']:.2f}–{g['high']:.2f}: {100 * g['success_rate']:.0f} %" for g in groups)
+            lines.append(f"      {name}: {terciles}")
     return "\n".join(lines)

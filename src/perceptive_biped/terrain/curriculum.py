@@ -9,7 +9,8 @@
   keeps a level per terrain column): an episode starts at its env's level for the terrain type
   drawn, and only that level moves at its end, so a hard type (squares) no longer holds back the
   level of an easy one (hills), nor the reverse.
-* ``fixed``: every env at ``fixed_difficulty`` (evaluation, tests).
+* ``fixed``: every env at ``fixed_difficulty`` (evaluation, tests, and a fork of an adaptive run
+  that pins the difficulty, as the paper's ramp does once it ends).
 * ``mixed``: at every reset, difficulty 1 with probability ``full_difficulty_probability``, else
   U(0, 1) (the reference's student data collection).
 
@@ -224,8 +225,16 @@ class TerrainCurriculum:
         """Restore :meth:`state_dict` output; raises on a mode or env-count mismatch.
 
         An ``adaptive`` state also loads into ``adaptive_per_terrain`` (a fork that switches to
-        per-terrain levels): every terrain type of an env starts at that env's saved level."""
+        per-terrain levels): every terrain type of an env starts at that env's saved level. Any
+        state loads into ``fixed`` (a fork that pins the difficulty, as the paper's ramp does after
+        its end): only the env-step count is kept, every env stays at ``fixed_difficulty``."""
         mode = state.get("curriculum")
+        if self.config.curriculum == "fixed" and mode in CURRICULUM_MODES and mode != "fixed":
+            env_steps = int(state["env_steps"])
+            if env_steps < 0:
+                raise ValueError(f"curriculum state needs env_steps >= 0, got {env_steps}")
+            self.env_steps = env_steps
+            return
         widening = mode == "adaptive" and self.config.curriculum == "adaptive_per_terrain"
         if mode != self.config.curriculum and not widening:
             raise ValueError(f"curriculum state is for mode {mode!r}, this env uses {self.config.curriculum!r}")
