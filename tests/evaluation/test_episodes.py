@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from perceptive_biped.env import CassieEnv
+from perceptive_biped.env.cassie_env import PRIVILEGED_LAYOUT, RANDOMIZATION_FACTOR_NAMES
 from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
 from perceptive_biped.evaluation.policies import load_eval_policy
 from perceptive_biped.terrain.benchmark import step_terrain
@@ -42,6 +43,7 @@ def test_each_episodes_randomisation_factors_are_those_of_its_mujoco_model():
     results = run_episodes(StandStill(), env)
     nominal = env.cassie.nominal
     assert results.randomization_factors.shape == (3, 4)
+    assert tuple(name for name, _, _ in PRIVILEGED_LAYOUT[-4:]) == RANDOMIZATION_FACTOR_NAMES  # the critic sees the same columns
     # the zero policy falls, and auto-reset redraws the models: the factors are the episode's own
     assert not results.success.all() and not np.allclose(env.randomization_factors.numpy(), results.randomization_factors)
     again = CassieEnv(evaluation_env_config(3, 2, ("proprioception",), randomize=True), auto_reset=False)
