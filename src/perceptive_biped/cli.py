@@ -445,7 +445,14 @@ def run_train(argv: list[str]) -> Path | None:
         threads=command.threads,
         fork_from=None if fork is None else fork[0],
     )
-    final = trainer.train(command.total_steps, max_seconds=None if command.max_minutes is None else 60 * command.max_minutes)
+    import torch
+
+    try:
+        final = trainer.train(command.total_steps, max_seconds=None if command.max_minutes is None else 60 * command.max_minutes)
+    finally:
+        # gloo's worker threads otherwise outlive the interpreter and abort it at exit (SIGABRT)
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
     if trainer.rank == 0:
         print(f"trained {trainer.env_steps} env steps in {trainer.wall_s / 60:.1f} min; checkpoint: {final}")
     return final
