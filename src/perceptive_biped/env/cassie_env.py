@@ -57,19 +57,23 @@ PROPRIOCEPTION_LAYOUT = (
 """Name, size and meaning of each block of the 44-d proprioception (reference layout)."""
 PROPRIOCEPTION_DIM = sum(size for _, size, _ in PROPRIOCEPTION_LAYOUT)
 HEIGHTS_DIM = 2 * HEIGHT_POINTS_PER_FOOT
+RANDOMIZATION_FACTOR_LAYOUT = (
+    ("friction_factor", 1, "friction randomisation factor"),
+    ("mass_factor", 1, "mean body-mass randomisation factor"),
+    ("pelvis_mass_factor", 1, "pelvis mass randomisation factor"),
+    ("damping_factor", 1, "mean damping randomisation factor (damped DOFs)"),
+)
+"""The domain-randomisation factors the critic sees, in ``CassieEnv.randomization_factors`` order."""
 PRIVILEGED_LAYOUT = (
     ("base_lin_vel", 3, "m/s, heading frame"),
     ("pelvis_height", 1, "m above the terrain under the pelvis"),
     ("foot_force", 6, "N, world frame, L then R"),
     ("foot_lin_vel", 6, "m/s, heading frame, L then R"),
     ("foot_pos", 6, "m, relative to the pelvis, heading frame, L then R"),
-    ("friction_factor", 1, "friction randomisation factor"),
-    ("mass_factor", 1, "mean body-mass randomisation factor"),
-    ("pelvis_mass_factor", 1, "pelvis mass randomisation factor"),
-    ("damping_factor", 1, "mean damping randomisation factor (damped DOFs)"),
+    *RANDOMIZATION_FACTOR_LAYOUT,
 )
 """Name, size and meaning of each block of the critic-only ``privileged`` group."""
-RANDOMIZATION_FACTOR_NAMES = ("friction_factor", "mass_factor", "pelvis_mass_factor", "damping_factor")
+RANDOMIZATION_FACTOR_NAMES = tuple(name for name, _, _ in RANDOMIZATION_FACTOR_LAYOUT)
 """Columns of ``CassieEnv.randomization_factors`` (N, 4), the last four privileged blocks."""
 PRIVILEGED_DIM = sum(size for _, size, _ in PRIVILEGED_LAYOUT)
 GROUP_DIMS = {
