@@ -8,12 +8,15 @@ shape removed, ground height kept) and with flat-ground samples
 (:mod:`perceptive_biped.evaluation.ablation`). Prints a table on stderr and one JSON object on
 stdout. ``--mode real --sim-hz 1000`` against the default 2000 checks how much a policy trained at
 1 kHz loses at the evaluation's 2 kHz physics; a blind policy runs in ``real`` mode only.
+``--pd-target-margin-rad`` runs the policy on a robot whose PD targets may pass the joint limits by
+another margin than the one it trained on (``CassieModelConfig.pd_target_margin_rad``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 import torch
@@ -41,9 +44,17 @@ def main() -> None:
     parser.add_argument("--condition", type=parse_condition, action="append", help="OBSTACLE:SIZE_M, repeatable")
     parser.add_argument("--mode", choices=ABLATIONS, action="append", help="ablation modes (default: all; a blind policy: real)")
     parser.add_argument("--sim-hz", type=float, default=2000.0, help="physics rate [Hz]; the evaluation's is 2000")
+    parser.add_argument(
+        "--pd-target-margin-rad", type=float,
+        help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
+    if args.pd_target_margin_rad is not None:
+        if not (math.isfinite(args.pd_target_margin_rad) and args.pd_target_margin_rad >= 0):
+            parser.error(f"--pd-target-margin-rad must be a finite angle >= 0 [rad], got {args.pd_target_margin_rad}")
+        policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = height_ablation(
         policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads, args.sim_hz
     )

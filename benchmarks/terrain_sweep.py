@@ -10,6 +10,8 @@ level pelvis over higher ground (:mod:`perceptive_biped.evaluation.terrain_sweep
 ``evaluate`` draws each episode's masses, damping and friction from the training ranges);
 ``--only damping`` (or ``mass``, ``friction``) draws that factor alone. On squares,
 c = 0.75 has the reference code's tile relief (U(0.1, 0.4) m against the paper's U(0, 0.4) m).
+``--pd-target-margin-rad`` runs the policy on a robot whose PD targets may pass the joint limits by
+another margin than the one it trained on (``CassieModelConfig.pd_target_margin_rad``).
 Prints a table on stderr and one JSON object on stdout.
 """
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 import torch
@@ -41,9 +44,17 @@ def main() -> None:
         help="randomized: masses, damping and friction drawn per episode (as evaluate); nominal: the reference benchmark's unrandomised robot",
     )
     parser.add_argument("--only", choices=RANDOMIZED_FACTORS, help="randomise this factor alone (the others nominal)")
+    parser.add_argument(
+        "--pd-target-margin-rad", type=float,
+        help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
+    if args.pd_target_margin_rad is not None:
+        if not (math.isfinite(args.pd_target_margin_rad) and args.pd_target_margin_rad >= 0):
+            parser.error(f"--pd-target-margin-rad must be a finite angle >= 0 [rad], got {args.pd_target_margin_rad}")
+        policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only)
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

@@ -27,11 +27,12 @@ def tiny_teacher(tmp_path):
     from perceptive_biped.training.config import preset
     from perceptive_biped.training.trainer import Trainer
 
-    def make(policy: str = "teacher", name: str = "teacher"):
+    def make(policy: str = "teacher", name: str = "teacher", pd_target_margin_rad: float = 0.0):
         config = preset("default", policy)
+        model = dataclasses.replace(config.env.model, pd_target_margin_rad=pd_target_margin_rad)
         config = dataclasses.replace(
             config,
-            env=dataclasses.replace(config.env, num_envs=2, num_threads=1),
+            env=dataclasses.replace(config.env, num_envs=2, num_threads=1, model=model),
             ppo=dataclasses.replace(config.ppo, num_steps_per_env=8, num_mini_batches=1, num_learning_epochs=1),
         )
         return Trainer(config, tmp_path / name, progress=False).train(total_steps=16)

@@ -102,6 +102,26 @@ def test_actions_map_to_clipped_pd_targets():
     np.testing.assert_allclose(env.targets[1].numpy(), unclipped, atol=1e-6)
 
 
+def test_a_pd_target_margin_moves_the_clip_but_not_the_action_limit_penalty():
+    from perceptive_biped.robot import CassieModelConfig
+
+    actions = torch.zeros(2, 10)
+    actions[1] = 3.0
+    unclipped = 3.0 * ACTION_SCALE_RAD + NEUTRAL_TARGETS_RAD
+    penalties = {}
+    for margin in (0.0, 0.5):
+        env = small_env(num_envs=2, model=CassieModelConfig(sim_hz=1000.0, pd_target_margin_rad=margin))
+        env.step(actions)
+        joint_low, joint_high = env.cassie.indices.joint_range_rad.T
+        np.testing.assert_allclose(env.physics.ctrl[1], np.clip(unclipped, joint_low - margin, joint_high + margin), atol=1e-6)
+        penalties[margin] = env.episode_term_sums["action_limit"].numpy().copy()
+        excess = np.clip(unclipped - joint_high, 0, None) + np.clip(joint_low - unclipped, 0, None)
+        # the penalty is on the joint range whatever the margin: −weight · Σ excess [rad]
+        assert penalties[margin][1] == pytest.approx(-env.config.rewards.action_limit * excess.sum(), rel=1e-5)
+        assert penalties[margin][0] == 0.0
+    assert (np.clip(unclipped, joint_low - 0.5, joint_high + 0.5) != np.clip(unclipped, joint_low, joint_high)).any()
+
+
 def test_gait_clocks_match_the_reference_values():
     clock = gait.foot_force_clock(28, 0.6)
     left = [-0.251, -0.022] + [0.0] * 13 + [-0.022, -0.251, -0.749, -0.978] + [-1.0] * 7 + [-0.978, -0.749]

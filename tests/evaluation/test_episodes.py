@@ -3,11 +3,13 @@
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from perceptive_biped.env import CassieEnv
 from perceptive_biped.env.cassie_env import PRIVILEGED_LAYOUT, RANDOMIZATION_FACTOR_NAMES
 from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
 from perceptive_biped.evaluation.policies import load_eval_policy
+from perceptive_biped.robot import ACTION_SCALE_RAD, MOTOR_NAMES, NEUTRAL_TARGETS_RAD
 from perceptive_biped.terrain.benchmark import step_terrain
 
 
@@ -199,3 +201,36 @@ def test_walk_check_writes_a_per_step_trace(tmp_path):
     # Cassie's left foot is on its left, the right on its right, and both stay under the pelvis
     assert np.all(column["left_foot_left_m"][standing] > 0.03) and np.all(column["right_foot_left_m"][standing] < -0.03)
     assert np.all(np.abs(column["left_foot_forward_m"][standing]) < 0.6)
+
+
+class KneePastItsLimit(torch.nn.Module):
+    """Neutral targets, except the left knee's 0.3 rad past its extension limit."""
+
+    def __init__(self, knee_action: float):
+        super().__init__()
+        self.knee_action = knee_action
+
+    def reset(self, dones=None):
+        pass
+
+    def forward(self, obs):
+        actions = torch.zeros(obs.batch_size[0], 10)
+        actions[:, MOTOR_NAMES.index("left-knee")] = self.knee_action
+        return actions
+
+
+def test_clipped_target_fractions_count_the_steps_the_clip_decided_a_target():
+    from perceptive_biped.evaluation.policies import EvalPolicy
+
+    env = CassieEnv(evaluation_env_config(2, 0, ("proprioception",)), auto_reset=False)
+    knee = MOTOR_NAMES.index("left-knee")
+    limit = env.cassie.indices.joint_range_rad[knee, 1]
+    action = (limit + 0.3 - NEUTRAL_TARGETS_RAD[knee]) / ACTION_SCALE_RAD[knee]
+    for margin, expected in ((0.0, 1.0), (0.5, 0.0)):
+        env = CassieEnv(evaluation_env_config(2, 0, ("proprioception",), pd_target_margin_rad=margin), auto_reset=False)
+        policy = EvalPolicy("knee", "custom", ("proprioception",), KneePastItsLimit(action), pd_target_margin_rad=margin)
+        fraction = run_episodes(policy, env).clipped_target_fraction
+        assert fraction.shape == (2, 10)
+        np.testing.assert_allclose(fraction[:, knee], expected)
+        assert np.all(np.delete(fraction, knee, axis=1) == 0.0)  # neutral targets are inside every range
+    assert run_episodes(StandStill(), CassieEnv(evaluation_env_config(2, 0, ("proprioception",)), auto_reset=False)).clipped_target_fraction.sum() == 0

@@ -295,3 +295,25 @@ def test_nominal_dynamics_run_the_unrandomised_robot_and_do_not_merge_with_rando
     with pytest.raises(SystemExit, match=r"--dynamics must be one of \('randomized', 'nominal'\), got 'light'"):
         run_evaluate(EvaluateArgs(policy=("zero",), experiment="terrain", episodes=2, dynamics="light", out=tmp_path / "bad"))
     assert not (tmp_path / "bad").exists()
+
+
+def test_policies_are_evaluated_on_the_pd_target_margin_they_trained_with(tiny_teacher, tmp_path):
+    from perceptive_biped.evaluation import experiments
+    from perceptive_biped.training.checkpoint import pd_target_margin_of
+
+    clipped = load_eval_policy(tiny_teacher())
+    assert clipped.pd_target_margin_rad == 0.0
+    wide = load_eval_policy(tiny_teacher(name="wide", pd_target_margin_rad=0.4))
+    assert wide.pd_target_margin_rad == 0.4
+    for policy, margin in ((clipped, 0.0), (wide, 0.4)):
+        env = experiments._env_for(policy, 2, 0)
+        assert env.config.model.pd_target_margin_rad == margin
+        np.testing.assert_allclose(env.target_high.numpy(), env.cassie.indices.joint_range_rad[:, 1] + margin, rtol=1e-6)
+    row = run_experiment("step", [wide], episodes=2)["results"][0]
+    assert row["pd_target_margin_rad"] == 0.4
+    # a student records its own; configs from before the setting trained with 0; bad values are refused
+    assert pd_target_margin_of({"kind": "student", "pd_target_margin_rad": 0.25}) == 0.25
+    assert pd_target_margin_of({"kind": "student", "epoch": 3}) == 0.0
+    assert pd_target_margin_of({"kind": "teacher", "train_config": {"env": {"model": {}}}}) == 0.0
+    with pytest.raises(CheckpointError, match=r"pd_target_margin_rad .* got -0.1"):
+        pd_target_margin_of({"kind": "student", "pd_target_margin_rad": -0.1})

@@ -64,9 +64,12 @@ def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
     assert result["dynamics"] == "randomized"
     nominal = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, randomize=False)
     assert nominal["dynamics"] == "nominal" and nominal["rows"][0]["mean_speed"] != result["rows"][0]["mean_speed"]
-    # header, then per difficulty one line and one per randomised factor (four); nominal has none
-    assert "squares" in as_table(result) and len(as_table(result).splitlines()) == 2 + 2 * (1 + 4)
-    assert "friction_factor: " in as_table(result) and len(as_table(nominal).splitlines()) == 3
+    # zero actions hold the neutral targets, inside every range
+    assert result["pd_target_margin_rad"] == 0.0 and set(result["rows"][0]["clipped_target_fraction"].values()) == {0.0}
+    # header, then per difficulty one line, one for the knee targets and one per randomised factor (four); nominal has none
+    assert "squares" in as_table(result) and len(as_table(result).splitlines()) == 2 + 2 * (2 + 4)
+    assert "friction_factor: " in as_table(result) and len(as_table(nominal).splitlines()) == 4
+    assert "knee targets clipped: left 0 %, right 0 %" in as_table(nominal)
     with pytest.raises(ValueError, match="unknown terrain 'ice'"):
         terrain_sweep(policy, "ice", (1.0,), episodes=2)
     with pytest.raises(ValueError, match=r"difficulties must be a non-empty list in \(0, 1\], got \(0.0,\)"):
@@ -83,6 +86,15 @@ def test_the_benchmark_script_prints_one_json_object():
     result = json.loads(done.stdout)
     assert result["terrain"] == "squares" and len(result["rows"]) == 1 and result["dynamics"] == "nominal"
     assert "tipped" in done.stderr and "nominal dynamics" in done.stderr
+    wide = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "terrain_sweep.py"), "--policy", "zero", "--difficulty", "1.0", "--episodes", "2", "--pd-target-margin-rad", "0.5"],
+        capture_output=True, text=True, check=True,
+    )
+    assert json.loads(wide.stdout)["pd_target_margin_rad"] == 0.5
+    bad = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "terrain_sweep.py"), "--policy", "zero", "--pd-target-margin-rad", "nan"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "--pd-target-margin-rad must be a finite angle >= 0 [rad], got nan" in bad.stderr
 
 
 def test_one_factor_alone_is_drawn_and_the_others_stay_nominal():

@@ -82,6 +82,9 @@ def test_onnx_export_matches_pytorch(tmp_path):
     actor = LocomotionRNNModel(obs, groups, "actor", 10, distribution_cfg=GAUSSIAN).eval()
     actor.obs_normalizer._mean.normal_()  # non-trivial normalisation statistics
     actor.obs_normalizer._std.uniform_(0.5, 2.0)
+    import dataclasses
+
+    from perceptive_biped.robot import CassieModelConfig
     from perceptive_biped.training.config import TrainConfig, to_dict
 
     config = {
@@ -111,3 +114,9 @@ def test_onnx_export_matches_pytorch(tmp_path):
     assert metadata["inputs"] == ["proprioception", "heights", "h_in", "c_in"]
     assert metadata["pd_gains"]["kp_nm_per_rad"][:5] == [100.0, 100.0, 88.0, 96.0, 50.0]
     assert len(metadata["normalization"]["mean"]) == 44 and metadata["lstm_state_shape"] == [2, 1, 256]
+    action = metadata["action"]
+    assert action["pd_target_margin_rad"] == 0.0 and action["target_range_rad"] == action["joint_range_rad"]
+    wide = dict(config, train_config=to_dict(dataclasses.replace(TrainConfig(), env=dataclasses.replace(TrainConfig().env, model=CassieModelConfig(pd_target_margin_rad=0.5)))))
+    _, wide_path = export_onnx(actor, wide, tmp_path / "wide" / "policy.onnx")
+    wide_action = json.loads(wide_path.read_text())["action"]
+    np.testing.assert_allclose(wide_action["target_range_rad"], np.asarray(action["joint_range_rad"]) + [-0.5, 0.5])

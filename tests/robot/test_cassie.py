@@ -51,6 +51,37 @@ def test_target_ranges_are_joint_ranges_in_radians(cassie, original):
     assert cassie.model.actuator("right-hip-roll").ctrlrange == pytest.approx(np.deg2rad([-22.5, 15.0]))
 
 
+def test_indices_keep_the_joint_ranges_apart_from_the_target_ranges(cassie, original):
+    joints = [original.actuator(n).trnid[0] for n in MOTOR_NAMES]
+    np.testing.assert_allclose(cassie.indices.joint_range_rad, original.jnt_range[joints])
+    np.testing.assert_allclose(cassie.indices.target_range_rad, cassie.indices.joint_range_rad)  # margin 0
+
+
+def test_a_pd_target_margin_widens_the_target_range_and_lets_the_pd_push_past_a_limit(cassie, original):
+    wide = CassieModel(CassieModelConfig(pd_target_margin_rad=0.5))
+    joints = [original.actuator(n).trnid[0] for n in MOTOR_NAMES]
+    np.testing.assert_allclose(wide.indices.target_range_rad, original.jnt_range[joints] + [-0.5, 0.5])
+    np.testing.assert_allclose(wide.indices.joint_range_rad, original.jnt_range[joints])
+    knee = MOTOR_NAMES.index("left-knee")
+    joint = wide.model.actuator("left-knee").trnid[0]
+    qadr, vadr = wide.model.jnt_qposadr[joint], wide.model.jnt_dofadr[joint]
+    forces = {}
+    for name, built in (("clipped", cassie), ("wide", wide)):
+        data = mujoco.MjData(built.model)
+        mujoco.mj_resetDataKeyframe(built.model, data, 0)
+        data.ctrl[:] = NEUTRAL_TARGETS_RAD
+        data.ctrl[knee] = original.jnt_range[joints[knee]][1] + 0.3  # 0.3 rad past the knee's extension limit
+        mujoco.mj_forward(built.model, data)
+        forces[name] = data.actuator_force[knee]
+        q, qdot = data.qpos[qadr], data.qvel[vadr]
+    kp, kd = PD_KP_PER_LEG[3], PD_KD_PER_LEG[3]
+    limit = original.jnt_range[joints[knee]][1]
+    # MuJoCo clamps ctrl to ctrlrange before the PD law: at margin 0 the target stops at the limit
+    assert forces["clipped"] == pytest.approx(kp * (limit - q) - kd * qdot, rel=1e-9)
+    assert forces["wide"] == pytest.approx(kp * (limit + 0.3 - q) - kd * qdot, rel=1e-9)
+    assert forces["wide"] - forces["clipped"] == pytest.approx(kp * 0.3, rel=1e-9)  # 28.8 N·m more
+
+
 def test_pd_torques_match_the_pd_law_with_saturation(cassie):
     model = cassie.model
     data = mujoco.MjData(model)
@@ -87,6 +118,9 @@ def test_timestep_and_substeps_follow_the_config():
         ({"sim_hz": -1.0}, "sim_hz"),
         ({"kp": (1.0, 2.0)}, "kp"),
         ({"kd": (1.0, 1.0, 1.0, 1.0, -1.0)}, "kd"),
+        ({"pd_target_margin_rad": -0.1}, "pd_target_margin_rad"),
+        ({"pd_target_margin_rad": float("nan")}, "pd_target_margin_rad"),
+        ({"pd_target_margin_rad": float("inf")}, "pd_target_margin_rad"),
     ],
 )
 def test_invalid_model_configs_are_rejected(kwargs, message):

@@ -104,6 +104,23 @@ def test_dagger_mode_trains_on_student_rollouts_and_checkpoints(tmp_path, tiny_t
     assert saved["env_steps"] == 240
 
 
+def test_students_record_the_pd_target_margin_of_the_robot_they_learned_on(tmp_path, tiny_teacher):
+    from perceptive_biped.evaluation.policies import load_eval_policy
+    from perceptive_biped.training.distill import DaggerConfig, DaggerTrainer
+
+    teacher = tiny_teacher(pd_target_margin_rad=0.3)
+    trainer = DaggerTrainer(teacher, tmp_path / "dagger", DaggerConfig(total_steps=40, num_envs=4, tbptt_steps=10), num_threads=1)
+    assert trainer.env.config.model.pd_target_margin_rad == 0.3  # the student acts on the teacher's robot
+    trainer.train(progress=False)
+    _, saved = load_student(tmp_path / "dagger" / "checkpoints" / "steps_000000040")
+    assert saved["pd_target_margin_rad"] == 0.3
+    assert load_eval_policy(tmp_path / "dagger").pd_target_margin_rad == 0.3
+    collect(teacher, tmp_path / "data", steps=40, num_envs=4, shard_steps=10, num_threads=1, progress=False)
+    StudentTrainer(StudentTrainConfig(epochs=1, batch_size=4), tmp_path / "data", tmp_path / "student").train(progress=False)
+    _, saved = load_student(tmp_path / "student" / "checkpoints" / "epoch_0001")
+    assert saved["pd_target_margin_rad"] == 0.3
+
+
 def _dagger_weights(run_dir):
     return load_student(run_dir / "checkpoints" / open(run_dir / "checkpoints" / "latest").read().strip())[0].state_dict()
 

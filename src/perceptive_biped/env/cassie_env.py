@@ -165,8 +165,10 @@ class CassieEnv:
         as_float = lambda values: torch.as_tensor(np.asarray(values), dtype=torch.float32, device=self.device)  # noqa: E731
         self.action_scale = as_float(ACTION_SCALE_RAD)
         self.neutral_targets = as_float(NEUTRAL_TARGETS_RAD)
-        self.target_low = as_float(idx.actuator_joint_range_rad[:, 0])
-        self.target_high = as_float(idx.actuator_joint_range_rad[:, 1])
+        self.target_low = as_float(idx.target_range_rad[:, 0])
+        self.target_high = as_float(idx.target_range_rad[:, 1])
+        self.joint_low = as_float(idx.joint_range_rad[:, 0])
+        self.joint_high = as_float(idx.joint_range_rad[:, 1])
         period, stance = config.gait_period_steps, config.stance_ratio
         self.force_clock = as_float(gait.foot_force_clock(period, stance))
         self.velocity_clock = as_float(gait.foot_velocity_clock(period, stance))
@@ -252,8 +254,8 @@ class CassieEnv:
             torque=state.torque,
             targets=self.targets,
             previous_targets=self.previous_targets,
-            target_low=self.target_low,
-            target_high=self.target_high,
+            joint_low=self.joint_low,
+            joint_high=self.joint_high,
             force_clock=self.force_clock[:, phase].T,
             velocity_clock=self.velocity_clock[:, phase].T,
             first_contact=first_contact,

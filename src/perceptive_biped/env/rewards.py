@@ -33,7 +33,7 @@ class RewardInputs:
         torque: actuator torques (N, 10) [N·m].
         targets: PD targets of this step before clipping (N, 10) [rad].
         previous_targets: PD targets of the previous step (N, 10) [rad].
-        target_low, target_high: joint ranges the targets should respect (10,) [rad].
+        joint_low, joint_high: joint ranges the targets should respect (10,) [rad].
         force_clock, velocity_clock: k_frc, k_vel of this step's phase per foot (N, 2).
         first_contact: feet that touched down this step after being in the air (N, 2) bool.
         air_time: air time accumulated before that touch-down (N, 2) [s].
@@ -60,8 +60,8 @@ class RewardInputs:
     torque: torch.Tensor
     targets: torch.Tensor
     previous_targets: torch.Tensor
-    target_low: torch.Tensor
-    target_high: torch.Tensor
+    joint_low: torch.Tensor
+    joint_high: torch.Tensor
     force_clock: torch.Tensor
     velocity_clock: torch.Tensor
     first_contact: torch.Tensor
@@ -174,8 +174,8 @@ def action(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
 
 def action_limit(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """−Σ_j (excess of the unclipped target beyond joint j's range) [rad]."""
-    above = torch.clamp(x.targets - x.target_high, min=0.0)
-    below = torch.clamp(x.target_low - x.targets, min=0.0)
+    above = torch.clamp(x.targets - x.joint_high, min=0.0)
+    below = torch.clamp(x.joint_low - x.targets, min=0.0)
     return -(above + below).sum(-1)
 
 

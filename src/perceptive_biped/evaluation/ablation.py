@@ -93,7 +93,16 @@ def height_ablation(
             obstacle = OBSTACLES[name](size, field)
             summary = run_episodes(variant, env, obstacle.heights, obstacle.far_edge_x_m).summary()
             rows.append({"ablation": variant.mode, "obstacle": name, "size_m": size, **summary})
-    return {"policy": policy.name, "kind": policy.kind, "episodes": episodes, "seed": seed, "sim_hz": sim_hz, "wall_s": round(time.perf_counter() - start, 1), "results": rows}
+    return {
+        "policy": policy.name,
+        "kind": policy.kind,
+        "pd_target_margin_rad": policy.pd_target_margin_rad,
+        "episodes": episodes,
+        "seed": seed,
+        "sim_hz": sim_hz,
+        "wall_s": round(time.perf_counter() - start, 1),
+        "results": rows,
+    }
 
 
 def as_table(result: dict) -> str:

@@ -62,6 +62,9 @@ class EpisodeResults:
     randomization_factors: np.ndarray | None = None
     """(N, 4) each episode's domain-randomisation factors, columns ``RANDOMIZATION_FACTOR_NAMES``
     (friction, mean body mass, pelvis mass, mean damping; all 1 on the nominal robot)."""
+    clipped_target_fraction: np.ndarray | None = None
+    """(N, 10) per episode and motor (``MOTOR_NAMES`` order), the fraction of its steps whose PD
+    target the policy put beyond the target range, so that the clip decided the torque."""
 
     def summary(self) -> dict[str, float]:
         """Means and standard errors of the mean."""
@@ -91,12 +94,15 @@ def evaluation_env_config(
     randomize: bool = False,
     sim_backend: str = "mujoco",
     device: str = "cpu",
+    pd_target_margin_rad: float = 0.0,
 ) -> EnvConfig:
     """Env config for evaluation: forward 1 m/s, 2 kHz physics, a ±11 m field, flat until set.
 
     Without randomisation every episode on the same terrain is the same simulation; ``randomize``
     draws masses, damping and friction per episode from ``seed`` so episodes differ.
     ``sim_backend``/``device`` pick the physics (``mujoco`` on CPU, or ``warp`` on a GPU).
+    ``pd_target_margin_rad`` [rad] is how far PD targets may pass the joint limits
+    (:class:`~perceptive_biped.robot.cassie.CassieModelConfig`): give the one the policy trained with.
     """
     return EnvConfig(
         num_envs=episodes,
@@ -104,7 +110,7 @@ def evaluation_env_config(
         num_threads=num_threads,
         sim_backend=sim_backend,
         device=device,
-        model=CassieModelConfig(sim_hz=sim_hz, height_field=EVALUATION_FIELD),
+        model=CassieModelConfig(sim_hz=sim_hz, height_field=EVALUATION_FIELD, pd_target_margin_rad=pd_target_margin_rad),
         commands=FORWARD_ONLY,
         randomization=DomainRandomizationConfig(enabled=randomize),
         terrain=TerrainConfig(enabled=False),
@@ -148,6 +154,7 @@ def run_episodes(
     failed = torch.zeros(n, dtype=torch.bool, device=device)
     speed_sum = torch.zeros(n, device=device)
     torque_sum = torch.zeros(n, device=device)
+    clipped_steps = torch.zeros(n, env.targets.shape[1], device=device)
     steps = torch.zeros(n, device=device)
     trace_keys = ("commanded", "actual", "alive", "pelvis_height_m", "pelvis_above_feet_m", "pelvis_pitch_rad", "pelvis_roll_rad", "foot_offset_m")
     trace = {key: [] for key in trace_keys}
@@ -179,6 +186,7 @@ def run_episodes(
         world_velocity = torch.cat([env.state.base_lin_vel_world[:, :2], env.state.base_ang_vel[:, 2:3]], dim=-1)
         speed_sum += torch.where(alive, world_velocity @ projection, 0.0)
         torque_sum += torch.where(alive, env.state.torque.abs().mean(-1), 0.0)
+        clipped_steps += (((env.targets < env.target_low) | (env.targets > env.target_high)) & alive[:, None]).float()
         steps += alive.float()
         failed |= alive & extras["terminated"]
         alive &= ~dones
@@ -194,6 +202,7 @@ def run_episodes(
         mean_abs_torque=(torque_sum / steps.clamp(min=1)).cpu().numpy(),
         length_steps=steps.cpu().numpy(),
         randomization_factors=factors,
+        clipped_target_fraction=(clipped_steps / steps.clamp(min=1)[:, None]).cpu().numpy(),
     )
     if record:
         results.trace = {k: np.stack(v) for k, v in trace.items()}
@@ -280,7 +289,7 @@ def flat_walk_check(
 
     def check(name: str) -> dict:
         # a fresh env per direction: every direction sees the same seeded randomisation draws
-        env = CassieEnv(evaluation_env_config(episodes, seed, policy.groups, randomize=True), auto_reset=False)
+        env = CassieEnv(evaluation_env_config(episodes, seed, policy.groups, randomize=True, pd_target_margin_rad=policy.pd_target_margin_rad), auto_reset=False)
         unit = WALK_CHECK_COMMANDS[name]
         command = tuple(speed * component for component in unit)
         profile = np.tile(command, (env.max_episode_length, 1))

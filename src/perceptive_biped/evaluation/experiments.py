@@ -202,8 +202,10 @@ def _env_for(
     sim: SimChoice = SimChoice(),
 ) -> CassieEnv:
     groups = tuple(dict.fromkeys(policy.groups + ("proprioception",) + extra_groups))
+    # the robot the policy trained on: how far its PD targets may pass the joint limits
     config = evaluation_env_config(
-        episodes, seed, groups, sim_hz=sim.sim_hz, randomize=sim.randomize, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads
+        episodes, seed, groups, sim_hz=sim.sim_hz, randomize=sim.randomize, sim_backend=sim.backend, device=sim.device, num_threads=sim.threads,
+        pd_target_margin_rad=policy.pd_target_margin_rad,
     )
     if sim.randomize and sim.randomization is not None:
         config = dataclasses.replace(config, randomization=dataclasses.replace(sim.randomization, enabled=True))
@@ -214,7 +216,15 @@ def _env_for(
 
 def _row(policy: EvalPolicy, condition, results) -> dict:
     summary = results.summary()
-    return {"policy": policy.name, "kind": policy.kind, "condition": condition, "pass_rate": None, "pass_sem": None, **summary}
+    return {
+        "policy": policy.name,
+        "kind": policy.kind,
+        "condition": condition,
+        "pd_target_margin_rad": policy.pd_target_margin_rad,
+        "pass_rate": None,
+        "pass_sem": None,
+        **summary,
+    }
 
 
 def run_experiment(

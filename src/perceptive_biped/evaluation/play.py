@@ -42,7 +42,7 @@ def play_env(policy_spec: str, terrain: str, steps: int = 300, seed: int = 0, si
     policy = load_eval_policy(policy_spec, seed=seed)
     groups = tuple(dict.fromkeys(policy.groups + ("proprioception", "heights") + (("noisy_heights",) if policy.kind == "student" else ())))
     config = dataclasses.replace(
-        evaluation_env_config(1, seed, groups, num_threads=1),
+        evaluation_env_config(1, seed, groups, num_threads=1, pd_target_margin_rad=policy.pd_target_margin_rad),
         episode_length_steps=steps,
         height_noise=HeightNoiseConfig(forced_mode="nominal"),
     )

@@ -39,10 +39,15 @@ class EvalPolicy:
         name: the directory name of a checkpoint, or ``random`` / ``zero``.
         kind: ``teacher``, ``baseline``, ``student``, ``random`` or ``zero``.
         groups: observation groups it needs from the env.
+        pd_target_margin_rad: how far [rad] its PD targets may pass the joint limits: that of the
+            robot it trained on (:func:`~perceptive_biped.training.checkpoint.pd_target_margin_of`), which evaluation envs reproduce.
     """
 
-    def __init__(self, name: str, kind: str, groups: tuple[str, ...], model: torch.nn.Module | None = None, seed: int = 0):
+    def __init__(
+        self, name: str, kind: str, groups: tuple[str, ...], model: torch.nn.Module | None = None, seed: int = 0, pd_target_margin_rad: float = 0.0
+    ):
         self.name, self.kind, self.groups, self.model = name, kind, groups, model
+        self.pd_target_margin_rad = float(pd_target_margin_rad)
         self._generator = torch.Generator().manual_seed(seed)
         self.device = torch.device("cpu")
 
@@ -97,10 +102,10 @@ def load_eval_policy(spec: str | Path, seed: int = 0) -> EvalPolicy:
 
         from perceptive_biped.policies.student import StudentActor
 
-        student, _ = load_student(path)
+        student, config = load_student(path)
         actor = StudentActor(student).eval()
-        return EvalPolicy(path.name, "student", actor.obs_groups_needed, actor)
+        return EvalPolicy(path.name, "student", actor.obs_groups_needed, actor, pd_target_margin_rad=ckpt.pd_target_margin_of(config))
     from perceptive_biped.training.trainer import load_policy
 
     actor, config = load_policy(path)
-    return EvalPolicy(path.name, config["kind"], tuple(config["obs_groups"]["actor"]), actor)
+    return EvalPolicy(path.name, config["kind"], tuple(config["obs_groups"]["actor"]), actor, pd_target_margin_rad=ckpt.pd_target_margin_of(config))

@@ -26,6 +26,7 @@ from perceptive_biped.env.cassie_env import RANDOMIZATION_FACTOR_NAMES
 from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
+from perceptive_biped.robot import MOTOR_NAMES
 from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
 
 RANDOMIZED_FACTORS = ("damping", "mass", "friction")
@@ -112,7 +113,9 @@ def terrain_sweep(
     ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
     the other two nominal, to see which one costs the success. Returns ``{"rows": [...], ...}``:
     per difficulty the success rate and its standard error, the mean forward speed [m/s] and the
-    :func:`failure_modes` counts, and :func:`success_by_factor` (terciles of each randomised factor)."""
+    :func:`failure_modes` counts, :func:`success_by_factor` (terciles of each randomised factor)
+    and per motor the mean fraction of steps at which the clip to the target range
+    (``EvalPolicy.pd_target_margin_rad`` beyond the joint range) decided its PD target."""
     if terrain not in TERRAIN_TYPES:
         raise ValueError(f"unknown terrain {terrain!r}; allowed: {TERRAIN_TYPES}")
     if not difficulties or any(not (np.isfinite(c) and 0.0 < c <= 1.0) for c in difficulties):
@@ -146,6 +149,8 @@ def terrain_sweep(
                 **{key: modes[key] for key in ("fell", "tipped", "upright", "rise_under_pelvis_m")},
                 "median_fall_step": float(np.median(modes["fall_steps"])) if modes["fall_steps"] else None,
                 "success_by_factor": success_by_factor(results.success, results.randomization_factors, bins=min(3, episodes)),
+                # mean over episodes of the fraction of steps at which each motor's PD target was clipped
+                "clipped_target_fraction": dict(zip(MOTOR_NAMES, results.clipped_target_fraction.mean(0).round(4).tolist())),
             }
         )
     return {
@@ -154,6 +159,7 @@ def terrain_sweep(
         "episodes": episodes,
         "seed": seed,
         "tilt_rad": tilt_rad,
+        "pd_target_margin_rad": policy.pd_target_margin_rad,
         "dynamics": ("randomized" if only is None else f"{only} only") if randomize else "nominal",
         "wall_s": round(time.perf_counter() - start, 1),
         "rows": rows,
@@ -168,6 +174,9 @@ def as_table(result: dict) -> str:
         lines.append(
             f"{row['difficulty']:4.2f}  {100 * row['success_rate']:3.0f} ± {100 * row['success_sem']:2.0f} %  {row['mean_speed']:5.2f}  {row['tipped']:6d} {row['upright']:7d}  {rise:>6}"
         )
+        if "clipped_target_fraction" in row:
+            clipped = row["clipped_target_fraction"]
+            lines.append(f"      knee targets clipped: left {100 * clipped['left-knee']:.0f} %, right {100 * clipped['right-knee']:.0f} % of the steps")
         for name, groups in row.get("success_by_factor", {}).items():
             terciles = ", ".join(f"{g['low']:.2f}–{g['high']:.2f}: {100 * g['success_rate']:.0f} %" for g in groups)
             lines.append(f"      {name}: {terciles}")

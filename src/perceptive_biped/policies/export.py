@@ -25,7 +25,7 @@ from perceptive_biped.env.cassie_env import PRIVILEGED_LAYOUT, PROPRIOCEPTION_LA
 from perceptive_biped.policies.models import HEIGHT_OFFSET_M, LocomotionRNNModel
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, MOTOR_NAMES, NEUTRAL_TARGETS_RAD, CassieModel, CassieModelConfig
 from perceptive_biped.sensing.pattern import RING_POINTS, RING_RADII_M
-from perceptive_biped.training.checkpoint import write_json_atomic
+from perceptive_biped.training.checkpoint import pd_target_margin_of, write_json_atomic
 from perceptive_biped.training.config import TrainConfig, from_dict
 
 
@@ -86,15 +86,18 @@ def _export_atomic(module: nn.Module, inputs: tuple, out_path: Path, input_names
     tmp.replace(out_path)
 
 
-def robot_contract() -> dict:
-    """Action → PD-target mapping, motors, PD gains and torque limits, read from the built model."""
-    cassie = CassieModel(CassieModelConfig())
+def robot_contract(pd_target_margin_rad: float = 0.0) -> dict:
+    """Action → PD-target mapping, motors, PD gains and torque limits, read from the model built
+    with the policy's ``pd_target_margin_rad`` [rad] (how far targets may pass the joint limits)."""
+    cassie = CassieModel(CassieModelConfig(pd_target_margin_rad=pd_target_margin_rad))
     return {
         "action": {
             "pd_target_rad": "action * scale + neutral, clipped to target_range",
             "scale": ACTION_SCALE_RAD.tolist(),
             "neutral_rad": NEUTRAL_TARGETS_RAD.tolist(),
-            "target_range_rad": cassie.indices.actuator_joint_range_rad.tolist(),
+            "target_range_rad": cassie.indices.target_range_rad.tolist(),
+            "joint_range_rad": cassie.indices.joint_range_rad.tolist(),
+            "pd_target_margin_rad": pd_target_margin_rad,
         },
         "motors": list(MOTOR_NAMES),
         "pd_gains": {
@@ -137,7 +140,7 @@ def deployment_metadata(actor: LocomotionRNNModel, config: dict, input_names: li
         "lstm_state_shape": [actor.rnn.rnn.num_layers, 1, actor.rnn.rnn.hidden_size],
         "observation_layout": {g: layouts[g] for g in actor.flat_groups + ([actor.height_group] if actor.height_group else []) if g in layouts},
         "normalization": normalization,
-        **robot_contract(),
+        **robot_contract(train.env.model.pd_target_margin_rad),
         "rates_hz": {"policy": train.env.model.policy_hz, "pd": 2000.0, "trained_physics": train.env.model.sim_hz},
         "gait_period_steps": train.env.gait_period_steps,
         "trained": {"iteration": config["iteration"], "env_steps": config["env_steps"]},
@@ -191,7 +194,7 @@ def export_student_onnx(student: nn.Module, config: dict, out_path: Path) -> tup
         },
         "normalization": {"proprio_mean": student.proprio_mean.tolist(), "proprio_std": student.proprio_std.tolist(), "inside_graph": True},
         "gates": "alpha (192): trust in the encoded heights; beta (636): trust in each raw sample of the reconstruction",
-        **robot_contract(),
+        **robot_contract(pd_target_margin_of(config)),
         "rates_hz": {"policy": 40.0, "pd": 2000.0},
         "trained": {"epoch": config.get("epoch")},
     }

@@ -6,8 +6,10 @@ Edits, and why:
   actuators (MuJoCo ``position`` actuators, gear 1) with the paper's output-side gains
   ``P = [100, 100, 88, 96, 50]`` N·m/rad and ``D = [10, 10, 8, 9.6, 5]`` N·m·s/rad per leg.
   The torque limit is the real one, ``gear × motor-side limit`` (±112.5, 112.5, 195.2,
-  195.2, 45 N·m), and the PD target range (``ctrlrange``) is the joint range. PD therefore
-  runs inside MuJoCo at the physics rate, which is what the paper's 2 kHz PD loop does.
+  195.2, 45 N·m), and the PD target range (``ctrlrange``) is the joint range, widened by
+  ``CassieModelConfig.pd_target_margin_rad`` on each side (0 by default: targets stop at the joint
+  limits; the reference code never clips them). PD therefore runs inside MuJoCo at the physics
+  rate, which is what the paper's 2 kHz PD loop does.
 * The ``floor`` plane is replaced by a height field (``terrain``) that each environment
   overwrites with its own terrain; it is flat at creation.
 * Sensors are added for each foot: contact with the terrain (contact count + net force in the
@@ -125,6 +127,12 @@ class CassieModelConfig:
     kp: tuple[float, ...] = PD_KP_PER_LEG
     kd: tuple[float, ...] = PD_KD_PER_LEG
     height_field: HeightFieldConfig = dataclasses.field(default_factory=HeightFieldConfig)
+    pd_target_margin_rad: float = 0.0
+    """How far [rad] a PD target may lie beyond its joint's range before it is clipped. 0 (the
+    default, and every policy trained before session 40) stops targets at the joint limits, which
+    caps the PD torque pushing towards a limit at ``kp·(limit − q)``: about 53 N·m on a knee at
+    the neutral −1.2 rad, against its 195 N·m motor limit. The reference code does not clip
+    targets at all; a margin of about 1 rad lets the PD reach the motor limits."""
 
     def __post_init__(self) -> None:
         if not (self.sim_hz > 0 and self.policy_hz > 0):
@@ -145,6 +153,8 @@ class CassieModelConfig:
                     f"{name} must be {len(LEG_MOTOR_JOINTS)} non-negative per-leg gains "
                     f"{LEG_MOTOR_JOINTS}, got {gains}"
                 )
+        if not (np.isfinite(self.pd_target_margin_rad) and self.pd_target_margin_rad >= 0):
+            raise ValueError(f"pd_target_margin_rad must be a finite angle >= 0 [rad], got {self.pd_target_margin_rad!r}")
 
     @property
     def substeps(self) -> int:
@@ -203,7 +213,7 @@ def _replace_motors_with_pd(spec: mujoco.MjSpec, config: CassieModelConfig) -> N
             joint_range = np.deg2rad(joint_range)
         actuator.set_to_position(kp=config.kp[leg_index], kv=config.kd[leg_index])
         actuator.gear[0] = 1.0
-        actuator.ctrlrange = joint_range
+        actuator.ctrlrange = joint_range + np.array([-1.0, 1.0]) * config.pd_target_margin_rad
         actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.forcerange = [-torque_limit, torque_limit]
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -285,7 +295,11 @@ class CassieIndices:
     motor_qvel: np.ndarray
     measured_qpos: np.ndarray
     measured_qvel: np.ndarray
-    actuator_joint_range_rad: np.ndarray
+    joint_range_rad: np.ndarray
+    """(10, 2) range [rad] of each motor's joint, in ``MOTOR_NAMES`` order."""
+    target_range_rad: np.ndarray
+    """(10, 2) range [rad] PD targets are clipped to (the actuators' ``ctrlrange``): the joint
+    range widened by ``CassieModelConfig.pd_target_margin_rad``."""
     torque_limit_nm: np.ndarray
     sensor: dict[str, slice]
     pelvis_body: int
@@ -306,7 +320,8 @@ class CassieIndices:
             motor_qvel=np.array([model.jnt_dofadr[j] for j in actuator_joints]),
             measured_qpos=np.array([model.joint(n).qposadr[0] for n in MEASURED_JOINT_NAMES]),
             measured_qvel=np.array([model.joint(n).dofadr[0] for n in MEASURED_JOINT_NAMES]),
-            actuator_joint_range_rad=np.array([model.actuator(n).ctrlrange for n in MOTOR_NAMES]),
+            joint_range_rad=np.array([model.jnt_range[j] for j in actuator_joints]),
+            target_range_rad=np.array([model.actuator(n).ctrlrange for n in MOTOR_NAMES]),
             torque_limit_nm=np.array([model.actuator(n).forcerange[1] for n in MOTOR_NAMES]),
             sensor=sensor,
             pelvis_body=model.body("cassie-pelvis").id,

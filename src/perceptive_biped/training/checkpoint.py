@@ -291,3 +291,18 @@ def _rewrite_csv(csv_path: Path, fieldnames: list[str], rows: list[dict]) -> Non
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, csv_path)
+
+
+def pd_target_margin_of(config: dict) -> float:
+    """How far [rad] the PD targets of the robot a checkpoint trained on could pass the joint
+    limits (``CassieModelConfig.pd_target_margin_rad``), from its ``config.json``: a teacher's or
+    baseline's training env, a student's own record (its teacher's env). Checkpoints written
+    before the setting existed trained with 0."""
+    if config.get("kind") == "student":
+        margin = config.get("pd_target_margin_rad", 0.0)
+    else:
+        margin = config.get("train_config", {}).get("env", {}).get("model", {}).get("pd_target_margin_rad", 0.0)
+    margin = float(margin)
+    if not (margin >= 0 and margin < float("inf")):
+        raise CheckpointError(f"pd_target_margin_rad in the checkpoint config must be a finite angle >= 0 [rad], got {margin!r}")
+    return margin

@@ -247,7 +247,14 @@ class StudentTrainer:
     def save(self) -> Path:
         """Checkpoint the student (and the optimizer, for resuming)."""
         directory = self.run_dir / "checkpoints" / f"epoch_{self.epoch:04d}"
-        config = {"kind": "student", "epoch": self.epoch, "student_config": to_dict(self.config), "data": str(self.train_data.directory)}
+        config = {
+            "kind": "student",
+            "epoch": self.epoch,
+            "student_config": to_dict(self.config),
+            "data": str(self.train_data.directory),
+            # the robot the data was collected on, which the student's actions assume (datasets from before the setting: 0)
+            "pd_target_margin_rad": self.train_data.index["metadata"].get("env", {}).get("model", {}).get("pd_target_margin_rad", 0.0),
+        }
         training_state = {
             "critic": {},
             "optimizer": self.optimizer.state_dict(),
@@ -402,6 +409,7 @@ class DaggerTrainer:
             "dagger_config": to_dict(self.config),
             "teacher": str(self.teacher_path),
             "init_from": self.init_from,
+            "pd_target_margin_rad": self.env.config.model.pd_target_margin_rad,
         }
         training_state = {
             "critic": {},

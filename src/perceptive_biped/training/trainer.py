@@ -263,7 +263,11 @@ class Trainer:
         actor.load_state_dict(self.alg.actor.state_dict())
         actor.eval()
         policy = EvalPolicy("current", self.config.policy, tuple(self.config.actor_groups), actor)
-        env = CassieEnv(evaluation_env_config(self.config.eval_episodes, self.config.seed, tuple(self.config.actor_groups), randomize=True), auto_reset=False)
+        margin = self.config.env.model.pd_target_margin_rad
+        env = CassieEnv(
+            evaluation_env_config(self.config.eval_episodes, self.config.seed, tuple(self.config.actor_groups), randomize=True, pd_target_margin_rad=margin),
+            auto_reset=False,
+        )
         field = env.config.model.height_field
         scores = {}
         for condition in self.config.eval_conditions:
