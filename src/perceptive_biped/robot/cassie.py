@@ -129,10 +129,10 @@ class CassieModelConfig:
     height_field: HeightFieldConfig = dataclasses.field(default_factory=HeightFieldConfig)
     pd_target_margin_rad: float = 0.0
     """How far [rad] a PD target may lie beyond its joint's range before it is clipped. 0 (the
-    default, and every policy trained before session 40) stops targets at the joint limits, which
-    caps the PD torque pushing towards a limit at ``kp·(limit − q)``: about 53 N·m on a knee at
-    the neutral −1.2 rad, against its 195 N·m motor limit. The reference code does not clip
-    targets at all; a margin of about 1 rad lets the PD reach the motor limits."""
+    default, and every checkpoint written before the setting existed) stops targets at the joint
+    limits, which caps the PD torque pushing towards a limit at ``kp·(limit − q)``: about 53 N·m
+    on a knee at its neutral −1.2 rad, against its 195 N·m motor limit; a margin of 0.5 rad raises
+    that to about 101 N·m. The reference code does not clip targets at all."""
 
     def __post_init__(self) -> None:
         if not (self.sim_hz > 0 and self.policy_hz > 0):
