@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 import torch
 
 from perceptive_biped.evaluation.ablation import ABLATIONS, DEFAULT_CONDITIONS, as_table, height_ablation
-from perceptive_biped.evaluation.policies import load_eval_policy
+from perceptive_biped.evaluation.policies import load_eval_policy, margin_argument
 
 
 def parse_condition(text: str) -> tuple[str, float]:
@@ -45,15 +44,13 @@ def main() -> None:
     parser.add_argument("--mode", choices=ABLATIONS, action="append", help="ablation modes (default: all; a blind policy: real)")
     parser.add_argument("--sim-hz", type=float, default=2000.0, help="physics rate [Hz]; the evaluation's is 2000")
     parser.add_argument(
-        "--pd-target-margin-rad", type=float,
+        "--pd-target-margin-rad", type=margin_argument,
         help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
     )
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
     if args.pd_target_margin_rad is not None:
-        if not (math.isfinite(args.pd_target_margin_rad) and args.pd_target_margin_rad >= 0):
-            parser.error(f"--pd-target-margin-rad must be a finite angle >= 0 [rad], got {args.pd_target_margin_rad}")
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = height_ablation(
         policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads, args.sim_hz

@@ -19,13 +19,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 import torch
 
 from perceptive_biped.evaluation.experiments import DYNAMICS
-from perceptive_biped.evaluation.policies import load_eval_policy
+from perceptive_biped.evaluation.policies import load_eval_policy, margin_argument
 from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, RANDOMIZED_FACTORS, as_table, terrain_sweep
 
 
@@ -45,15 +44,13 @@ def main() -> None:
     )
     parser.add_argument("--only", choices=RANDOMIZED_FACTORS, help="randomise this factor alone (the others nominal)")
     parser.add_argument(
-        "--pd-target-margin-rad", type=float,
+        "--pd-target-margin-rad", type=margin_argument,
         help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
     )
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
     if args.pd_target_margin_rad is not None:
-        if not (math.isfinite(args.pd_target_margin_rad) and args.pd_target_margin_rad >= 0):
-            parser.error(f"--pd-target-margin-rad must be a finite angle >= 0 [rad], got {args.pd_target_margin_rad}")
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only)
     print(as_table(result), file=sys.stderr)

@@ -32,6 +32,20 @@ def shipped_policy() -> Path:
     raise ckpt.CheckpointError(f"no shipped policy {SHIPPED_ORDER} found under {searched}; pass --policy CKPT or --policy random")
 
 
+def margin_argument(text: str) -> float:
+    """Parse a command-line ``--pd-target-margin-rad`` [rad]: a finite angle >= 0 (argparse ``type``)."""
+    import argparse
+    import math
+
+    try:
+        margin = float(text)
+    except ValueError:
+        margin = float("nan")
+    if not (math.isfinite(margin) and margin >= 0):
+        raise argparse.ArgumentTypeError(f"--pd-target-margin-rad must be a finite angle >= 0 [rad], got {text}")
+    return margin
+
+
 class EvalPolicy:
     """Deterministic actions for a batch of envs with per-env recurrent state.
 
