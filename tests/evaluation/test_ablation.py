@@ -5,10 +5,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
 
+from perceptive_biped.env.cassie_env import RANDOMIZATION_FACTOR_NAMES
 from perceptive_biped.evaluation.ablation import FLAT_HEIGHT_M, HeightAblatedPolicy, ablate_heights, as_table, height_ablation
 from perceptive_biped.evaluation.policies import EvalPolicy, load_eval_policy
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
@@ -90,6 +92,11 @@ def test_ablation_runs_every_mode_on_every_condition(tiny_teacher):
     result = height_ablation(policy, (("step", 0.1),), ("real", "median"), episodes=2)
     assert [(r["ablation"], r["obstacle"], r["size_m"]) for r in result["results"]] == [("real", "step", 0.1), ("median", "step", 0.1)]
     assert all(0.0 <= r["pass_rate"] <= 1.0 and r["episodes"] == 2 for r in result["results"])
+    for row in result["results"]:  # every randomised factor splits the two episodes into two groups of one
+        assert set(row["pass_by_factor"]) == set(RANDOMIZATION_FACTOR_NAMES)
+        for groups in row["pass_by_factor"].values():
+            assert [g["episodes"] for g in groups] == [1, 1] and groups[0]["high"] <= groups[1]["low"]
+            assert np.mean([g["pass_rate"] for g in groups]) == pytest.approx(row["pass_rate"])
     assert "step 0.10 m" in as_table(result)
     with pytest.raises(ValueError, match="unknown obstacle 'gap'"):
         height_ablation(policy, (("gap", 0.3),), episodes=2)

@@ -137,6 +137,8 @@ def test_success_by_factor_splits_the_episodes_into_equal_count_groups_of_each_v
         (0.5, 0.6, 2, 0.0), (0.7, 0.9, 2, 1.0), (1.0, 1.1, 2, 1.0)
     ]
     assert sum(g["episodes"] for g in groups["pelvis_mass_factor"]) == 6
+    passed = success_by_factor(success, factors, rate_key="pass_rate")  # any per-episode outcome, under its own name
+    assert [g["pass_rate"] for g in passed["friction_factor"]] == [0.0, 1.0, 1.0] and "success_rate" not in passed["friction_factor"][0]
     assert success_by_factor(success, np.ones((6, 4))) == {}
     with pytest.raises(ValueError, match=r"factors must be \(6, 4\), got \(6, 3\)"):
         success_by_factor(success, np.ones((6, 3)))

@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
+from perceptive_biped.evaluation.terrain_sweep import success_by_factor
 from perceptive_biped.policies.models import HEIGHT_GROUPS, HEIGHT_OFFSET_M
 from perceptive_biped.terrain.benchmark import stair_descent_terrain, step_terrain, trench_terrain
 
@@ -77,7 +78,8 @@ def height_ablation(
 ) -> dict:
     """Pass and success rates per (obstacle, size [m]) and ablation mode, as the paper's benchmarks
     run them (randomised episodes, at ``sim_hz`` [Hz] physics: the paper's 2 kHz unless a
-    sensitivity check asks otherwise); returns a JSON-able dict."""
+    sensitivity check asks otherwise); returns a JSON-able dict. Each row's ``pass_by_factor`` is
+    the pass rate in each tercile of every randomisation factor (:func:`success_by_factor`)."""
     for name, _ in conditions:
         if name not in OBSTACLES:
             raise ValueError(f"unknown obstacle {name!r}; allowed: {tuple(OBSTACLES)}")
@@ -91,8 +93,11 @@ def height_ablation(
     for variant in ablated:
         for name, size in conditions:
             obstacle = OBSTACLES[name](size, field)
-            summary = run_episodes(variant, env, obstacle.heights, obstacle.far_edge_x_m).summary()
-            rows.append({"ablation": variant.mode, "obstacle": name, "size_m": size, **summary})
+            results = run_episodes(variant, env, obstacle.heights, obstacle.far_edge_x_m)
+            row = {"ablation": variant.mode, "obstacle": name, "size_m": size, **results.summary()}
+            # which robots fail to pass: slow descents came from light pelvises (docs/measurements/release_32M/)
+            row["pass_by_factor"] = success_by_factor(results.passed, results.randomization_factors, bins=min(3, episodes), rate_key="pass_rate")
+            rows.append(row)
     return {
         "policy": policy.name,
         "kind": policy.kind,

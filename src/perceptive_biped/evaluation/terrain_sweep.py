@@ -71,11 +71,12 @@ def failure_modes(trace: dict[str, np.ndarray], fell: np.ndarray | None = None, 
     }
 
 
-def success_by_factor(success: np.ndarray, factors: np.ndarray, bins: int = 3) -> dict[str, list[dict]]:
+def success_by_factor(success: np.ndarray, factors: np.ndarray, bins: int = 3, rate_key: str = "success_rate") -> dict[str, list[dict]]:
     """Success rate within ``bins`` equal-count groups of episodes sorted by each randomisation
     factor (``factors`` (N, 4), columns ``RANDOMIZATION_FACTOR_NAMES``), for the factors that vary.
-    Each group: its lowest and highest factor, episode count and success rate. A factor that was
-    not randomised (all equal) is left out."""
+    Each group: its lowest and highest factor, episode count and the rate of ``success`` (any
+    per-episode outcome, e.g. pass) under ``rate_key``. A factor that was not randomised (all
+    equal) is left out."""
     success = np.asarray(success, dtype=bool)
     factors = np.asarray(factors, dtype=float)
     if factors.shape != (len(success), len(RANDOMIZATION_FACTOR_NAMES)):
@@ -89,7 +90,7 @@ def success_by_factor(success: np.ndarray, factors: np.ndarray, bins: int = 3) -
             continue
         groups = np.array_split(np.argsort(values, kind="stable"), bins)
         out[name] = [
-            {"low": float(values[g].min()), "high": float(values[g].max()), "episodes": int(len(g)), "success_rate": float(success[g].mean())}
+            {"low": float(values[g].min()), "high": float(values[g].max()), "episodes": int(len(g)), rate_key: float(success[g].mean())}
             for g in groups
         ]
     return out
