@@ -6,7 +6,8 @@ Runs each obstacle condition (default: 15 and 20 cm steps, a 12 cm stair descent
 trench) with the policy's own heights, with each foot's samples replaced by their median (terrain
 shape removed, ground height kept) and with flat-ground samples
 (:mod:`perceptive_biped.evaluation.ablation`). Prints a table on stderr and one JSON object on
-stdout. ``--mode real --sim-hz 1000`` against the default 2000 checks how much a policy trained at
+stdout; each of its rows gives the pass rate per tercile of every randomisation factor
+(``pass_by_factor``). ``--mode real --sim-hz 1000`` against the default 2000 checks how much a policy trained at
 1 kHz loses at the evaluation's 2 kHz physics; a blind policy runs in ``real`` mode only.
 ``--pd-target-margin-rad`` runs the policy on a robot whose PD targets may pass the joint limits by
 another margin than the one it trained on (``CassieModelConfig.pd_target_margin_rad``).
