@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import math
 from pathlib import Path
 
 import torch
@@ -34,9 +36,6 @@ def shipped_policy() -> Path:
 
 def margin_argument(text: str) -> float:
     """Parse a command-line ``--pd-target-margin-rad`` [rad]: a finite angle >= 0 (argparse ``type``)."""
-    import argparse
-    import math
-
     try:
         margin = float(text)
     except ValueError:
