@@ -11,6 +11,8 @@ stdout; each of its rows gives the pass rate per tercile of every randomisation 
 1 kHz loses at the evaluation's 2 kHz physics; a blind policy runs in ``real`` mode only.
 ``--pd-target-margin-rad`` runs the policy on a robot whose PD targets may pass the joint limits by
 another margin than the one it trained on (``CassieModelConfig.pd_target_margin_rad``).
+``--pelvis-mass-scale 0.6 0.6`` pins the pelvis mass factor (every other draw, terrain and noise
+unchanged for the same seed): an intervention on the pelvis mass alone.
 """
 
 from __future__ import annotations
@@ -48,13 +50,18 @@ def main() -> None:
         "--pd-target-margin-rad", type=margin_argument,
         help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
     )
+    parser.add_argument(
+        "--pelvis-mass-scale", type=float, nargs=2, metavar=("LOW", "HIGH"),
+        help="draw the pelvis mass factor from [LOW, HIGH] (LOW = HIGH pins it); every other draw unchanged",
+    )
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
     if args.pd_target_margin_rad is not None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = height_ablation(
-        policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads, args.sim_hz
+        policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads, args.sim_hz,
+        None if args.pelvis_mass_scale is None else tuple(args.pelvis_mass_scale),
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

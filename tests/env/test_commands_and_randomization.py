@@ -158,3 +158,47 @@ def test_disabled_randomisation_keeps_nominal_parameters():
 def test_randomisation_config_validation(field):
     with pytest.raises(ValueError, match=field):
         DomainRandomizationConfig(**{field: (1.2, 0.8)})
+
+
+def test_pelvis_mass_scale_moves_the_pelvis_mass_alone():
+    """The intervention remaps only the pelvis's draw; every other draw matches the default one."""
+    env = CassieEnv(EnvConfig(num_envs=2, num_threads=1))
+    nominal, pelvis = env.cassie.nominal, env.cassie.indices.pelvis_body
+    default = sample_parameters(np.random.default_rng(7), 200, nominal, DomainRandomizationConfig(), pelvis_body=pelvis)
+    pinned = sample_parameters(
+        np.random.default_rng(7), 200, nominal, DomainRandomizationConfig(pelvis_mass_scale=(0.6, 0.6)), pelvis_body=pelvis
+    )
+    np.testing.assert_allclose(pinned.mass_factor[:, pelvis], 0.6)
+    np.testing.assert_allclose(pinned.fields["body_mass"][:, pelvis], 0.6 * nominal["body_mass"][pelvis])
+    others = np.arange(nominal["body_mass"].shape[0]) != pelvis
+    np.testing.assert_array_equal(pinned.mass_factor[:, others], default.mass_factor[:, others])
+    np.testing.assert_array_equal(pinned.damping_factor, default.damping_factor)
+    np.testing.assert_array_equal(pinned.friction_factor, default.friction_factor)
+    # a range keeps each env's place in it: u = (f - 0.5) / 1.2 maps to 1.0 + 0.5 u
+    ranged = sample_parameters(
+        np.random.default_rng(7), 200, nominal, DomainRandomizationConfig(pelvis_mass_scale=(1.0, 1.5)), pelvis_body=pelvis
+    )
+    unit = (default.mass_factor[:, pelvis] - 0.5) / 1.2
+    np.testing.assert_allclose(ranged.mass_factor[:, pelvis], 1.0 + 0.5 * unit, rtol=1e-12)
+    # the default draw is numpy's own uniform draw, so seeded rollouts did not change
+    rng = np.random.default_rng(7)
+    rng.uniform(0.5, 3.5, size=(200, nominal["dof_damping"].shape[0]))
+    np.testing.assert_array_equal(default.mass_factor, rng.uniform(0.5, 1.7, size=(200, nominal["body_mass"].shape[0])))
+
+
+def test_pelvis_mass_scale_in_the_env_reaches_the_model_and_the_privileged_factors():
+    config = EnvConfig(num_envs=3, num_threads=1, randomization=DomainRandomizationConfig(pelvis_mass_scale=(1.5, 1.5)))
+    env = CassieEnv(config)
+    pelvis = env.cassie.indices.pelvis_body
+    np.testing.assert_allclose(env.physics.parameters("body_mass")[:, pelvis], 1.5 * env.cassie.nominal["body_mass"][pelvis])
+    np.testing.assert_allclose(env.randomization_factors[:, 2].numpy(), 1.5, rtol=1e-6)
+
+
+def test_pelvis_mass_scale_rejects_bad_ranges_and_a_missing_pelvis():
+    with pytest.raises(ValueError, match="pelvis_mass_scale"):
+        DomainRandomizationConfig(pelvis_mass_scale=(1.2, 0.8))
+    with pytest.raises(ValueError, match="pelvis_mass_scale"):
+        DomainRandomizationConfig(pelvis_mass_scale=(0.0, 1.0))
+    nominal = {"dof_damping": np.ones(3), "body_mass": np.ones(4), "body_inertia": np.ones((4, 3)), "geom_friction": np.ones((2, 3))}
+    with pytest.raises(ValueError, match="pelvis_body=None"):
+        sample_parameters(np.random.default_rng(0), 2, nominal, DomainRandomizationConfig(pelvis_mass_scale=(1.0, 1.0)))

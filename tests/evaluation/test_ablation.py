@@ -102,6 +102,21 @@ def test_ablation_runs_every_mode_on_every_condition(tiny_teacher):
         height_ablation(policy, (("gap", 0.3),), episodes=2)
 
 
+def test_pelvis_mass_scale_pins_the_pelvis_factor_of_every_episode(tiny_teacher):
+    policy = load_eval_policy(tiny_teacher())
+    result = height_ablation(policy, (("step", 0.1),), ("real",), episodes=2, pelvis_mass_scale=(0.6, 0.6))
+    assert result["pelvis_mass_scale"] == [0.6, 0.6]
+    pinned = result["results"][0]["pass_by_factor"]
+    assert "pelvis_mass_factor" not in pinned  # a factor that does not vary is not split
+    free = height_ablation(policy, (("step", 0.1),), ("real",), episodes=2)["results"][0]["pass_by_factor"]
+    assert free["pelvis_mass_factor"][0]["low"] != free["pelvis_mass_factor"][1]["high"]
+    # the other factors are the same draws as without the intervention
+    bounds = lambda groups: [(g["low"], g["high"]) for g in groups]  # noqa: E731
+    assert bounds(pinned["friction_factor"]) == bounds(free["friction_factor"])
+    with pytest.raises(ValueError, match="pelvis_mass_scale"):
+        height_ablation(policy, (("step", 0.1),), ("real",), episodes=2, pelvis_mass_scale=(1.0, 0.5))
+
+
 def test_height_ablation_benchmark_prints_json(tiny_teacher):
     result = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "height_ablation.py"), "--policy", str(tiny_teacher()), "--episodes", "2",

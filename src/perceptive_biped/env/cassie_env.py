@@ -393,7 +393,7 @@ class CassieEnv:
         if count == 0:
             return
         cfg = self.config
-        params = sample_parameters(self.rng, count, self.cassie.nominal, cfg.randomization)
+        params = sample_parameters(self.rng, count, self.cassie.nominal, cfg.randomization, pelvis_body=self.cassie.indices.pelvis_body)
         self.physics.set_parameters(env_ids, **params.fields)
         damped = self.cassie.nominal["dof_damping"] > 0
         factors = np.stack(

@@ -87,16 +87,22 @@ class DomainRandomizationConfig:
     Damping: each DOF independently; mass: each body independently, with its inertia scaled
     by the same factor; friction: one factor per env applied to every geom, so MuJoCo's
     max-rule over contact pairs keeps the effective friction inside the range.
+    ``pelvis_mass_scale`` gives the pelvis its own range (None: ``mass_scale``, like every body).
+    It maps the pelvis's own uniform draw onto that range, so with the same seed every other
+    factor, terrain and noise stays the same: an intervention on the pelvis mass alone.
     """
 
     enabled: bool = True
     damping_scale: tuple[float, float] = (0.5, 3.5)
     mass_scale: tuple[float, float] = (0.5, 1.7)
     friction_scale: tuple[float, float] = (0.5, 1.1)
+    pelvis_mass_scale: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("damping_scale", "mass_scale", "friction_scale"):
             _check_factor_range("DomainRandomizationConfig", name, getattr(self, name))
+        if self.pelvis_mass_scale is not None:
+            _check_factor_range("DomainRandomizationConfig", "pelvis_mass_scale", self.pelvis_mass_scale)
 
 
 @dataclasses.dataclass(frozen=True)

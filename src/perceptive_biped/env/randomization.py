@@ -24,6 +24,7 @@ def sample_parameters(
     count: int,
     nominal: dict[str, np.ndarray],
     config: DomainRandomizationConfig,
+    pelvis_body: int | None = None,
 ) -> RandomizedParameters:
     """Draw randomised model fields for ``count`` envs from the nominal ones.
 
@@ -32,12 +33,21 @@ def sample_parameters(
       inertia by the same factor (a uniformly denser body);
     * ``geom_friction``: every geom's coefficients × one U(friction_scale) per env.
 
-    With randomisation disabled the factors are 1 and the fields nominal.
+    ``config.pelvis_mass_scale`` maps body ``pelvis_body``'s uniform draw onto its own range
+    (the other draws are unchanged). With randomisation disabled the factors are 1 and the
+    fields nominal.
     """
     ndof, nbody = nominal["dof_damping"].shape[0], nominal["body_mass"].shape[0]
+    if config.pelvis_mass_scale is not None and not (pelvis_body is not None and 0 <= pelvis_body < nbody):
+        raise ValueError(f"pelvis_mass_scale needs the pelvis body index in [0, {nbody}), got pelvis_body={pelvis_body!r}")
     if config.enabled:
         damping = rng.uniform(*config.damping_scale, size=(count, ndof))
-        mass = rng.uniform(*config.mass_scale, size=(count, nbody))
+        # low + (high - low) * u, as rng.uniform computes it, so the default draws stay bit-identical
+        mass_low = np.full(nbody, config.mass_scale[0])
+        mass_high = np.full(nbody, config.mass_scale[1])
+        if config.pelvis_mass_scale is not None:
+            mass_low[pelvis_body], mass_high[pelvis_body] = config.pelvis_mass_scale
+        mass = mass_low + (mass_high - mass_low) * rng.random(size=(count, nbody))
         friction = rng.uniform(*config.friction_scale, size=(count,))
     else:
         damping, mass, friction = np.ones((count, ndof)), np.ones((count, nbody)), np.ones(count)

@@ -16,6 +16,7 @@ import time
 import torch
 from tensordict import TensorDict
 
+from perceptive_biped.env.config import DomainRandomizationConfig
 from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
@@ -75,19 +76,24 @@ def height_ablation(
     seed: int = 0,
     threads: int = 1,
     sim_hz: float = 2000.0,
+    pelvis_mass_scale: tuple[float, float] | None = None,
 ) -> dict:
     """Pass and success rates per (obstacle, size [m]) and ablation mode, as the paper's benchmarks
     run them (randomised episodes, at ``sim_hz`` [Hz] physics: the paper's 2 kHz unless a
     sensitivity check asks otherwise); returns a JSON-able dict. Each row's ``pass_by_factor`` is
-    the pass rate in each tercile of every randomisation factor (:func:`success_by_factor`)."""
+    the pass rate in each tercile of every randomisation factor (:func:`success_by_factor`).
+    ``pelvis_mass_scale`` draws the pelvis mass factor from that range instead, every other draw
+    unchanged (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`): runs with the
+    same seed and different ranges are the same episodes but for the pelvis mass."""
     for name, _ in conditions:
         if name not in OBSTACLES:
             raise ValueError(f"unknown obstacle {name!r}; allowed: {tuple(OBSTACLES)}")
     if episodes < 2:
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
     ablated = [HeightAblatedPolicy(policy, mode) for mode in modes]
+    ranges = None if pelvis_mass_scale is None else DomainRandomizationConfig(pelvis_mass_scale=tuple(pelvis_mass_scale))
     start = time.perf_counter()
-    env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice("mujoco", "cpu", threads, sim_hz))
+    env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice("mujoco", "cpu", threads, sim_hz, randomization=ranges))
     field = env.config.model.height_field
     rows = []
     for variant in ablated:
@@ -105,6 +111,7 @@ def height_ablation(
         "episodes": episodes,
         "seed": seed,
         "sim_hz": sim_hz,
+        "pelvis_mass_scale": None if pelvis_mass_scale is None else list(pelvis_mass_scale),
         "wall_s": round(time.perf_counter() - start, 1),
         "results": rows,
     }
