@@ -24,7 +24,7 @@ import sys
 import torch
 
 from perceptive_biped.evaluation.ablation import ABLATIONS, DEFAULT_CONDITIONS, as_table, height_ablation
-from perceptive_biped.evaluation.policies import load_eval_policy, margin_argument
+from perceptive_biped.evaluation.policies import add_pelvis_mass_scale_option, load_eval_policy, margin_argument
 
 
 def parse_condition(text: str) -> tuple[str, float]:
@@ -50,10 +50,7 @@ def main() -> None:
         "--pd-target-margin-rad", type=margin_argument,
         help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
     )
-    parser.add_argument(
-        "--pelvis-mass-scale", type=float, nargs=2, metavar=("LOW", "HIGH"),
-        help="draw the pelvis mass factor from [LOW, HIGH] (LOW = HIGH pins it); every other draw unchanged",
-    )
+    add_pelvis_mass_scale_option(parser)
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)

@@ -12,6 +12,7 @@ level pelvis over higher ground (:mod:`perceptive_biped.evaluation.terrain_sweep
 c = 0.75 has the reference code's tile relief (U(0.1, 0.4) m against the paper's U(0, 0.4) m).
 ``--pd-target-margin-rad`` runs the policy on a robot whose PD targets may pass the joint limits by
 another margin than the one it trained on (``CassieModelConfig.pd_target_margin_rad``).
+``--pelvis-mass-scale 0.7 0.7`` pins the pelvis mass factor, every other draw unchanged.
 Prints a table on stderr and one JSON object on stdout.
 """
 
@@ -24,7 +25,7 @@ import sys
 import torch
 
 from perceptive_biped.evaluation.experiments import DYNAMICS
-from perceptive_biped.evaluation.policies import load_eval_policy, margin_argument
+from perceptive_biped.evaluation.policies import add_pelvis_mass_scale_option, load_eval_policy, margin_argument
 from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, RANDOMIZED_FACTORS, as_table, terrain_sweep
 
 
@@ -47,12 +48,15 @@ def main() -> None:
         "--pd-target-margin-rad", type=margin_argument,
         help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
     )
+    add_pelvis_mass_scale_option(parser)
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
     policy = load_eval_policy(args.policy, seed=args.seed)
     if args.pd_target_margin_rad is not None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
-    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only)
+    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only,
+        None if args.pelvis_mass_scale is None else tuple(args.pelvis_mass_scale),
+    )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))
 

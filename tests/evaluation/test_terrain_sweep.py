@@ -144,3 +144,19 @@ def test_success_by_factor_splits_the_episodes_into_equal_count_groups_of_each_v
         success_by_factor(success, np.ones((6, 3)))
     with pytest.raises(ValueError, match=r"bins must lie in \[1, 6\].*got 7"):
         success_by_factor(success, factors, bins=7)
+
+
+def test_pelvis_mass_scale_pins_the_pelvis_and_keeps_the_other_draws():
+    script = [sys.executable, str(ROOT / "benchmarks" / "terrain_sweep.py"), "--policy", "zero", "--difficulty", "1.0", "--episodes", "3"]
+    pinned = json.loads(subprocess.run([*script, "--pelvis-mass-scale", "0.7", "0.7"], capture_output=True, text=True, check=True).stdout)
+    free = json.loads(subprocess.run(script, capture_output=True, text=True, check=True).stdout)
+    assert pinned["pelvis_mass_scale"] == [0.7, 0.7] and free["pelvis_mass_scale"] is None
+    pinned_groups, free_groups = pinned["rows"][0]["success_by_factor"], free["rows"][0]["success_by_factor"]
+    assert "pelvis_mass_factor" not in pinned_groups and "pelvis_mass_factor" in free_groups
+    bounds = lambda groups: [(g["low"], g["high"]) for g in groups]  # noqa: E731
+    assert bounds(pinned_groups["friction_factor"]) == bounds(free_groups["friction_factor"])
+    assert bounds(pinned_groups["damping_factor"]) == bounds(free_groups["damping_factor"])
+    with pytest.raises(ValueError, match="pelvis_mass_scale needs randomised dynamics"):
+        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, randomize=False, pelvis_mass_scale=(0.7, 0.7))
+    only = terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="friction", pelvis_mass_scale=(0.7, 0.7))
+    assert set(only["rows"][0]["success_by_factor"]) == {"friction_factor"}

@@ -45,6 +45,15 @@ def margin_argument(text: str) -> float:
     return margin
 
 
+def add_pelvis_mass_scale_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--pelvis-mass-scale LOW HIGH`` (the pelvis mass factor's own range; LOW = HIGH pins
+    it, every other randomised draw unchanged: ``DomainRandomizationConfig.pelvis_mass_scale``)."""
+    parser.add_argument(
+        "--pelvis-mass-scale", type=float, nargs=2, metavar=("LOW", "HIGH"),
+        help="draw the pelvis mass factor from [LOW, HIGH] (LOW = HIGH pins it); every other draw unchanged",
+    )
+
+
 class EvalPolicy:
     """Deterministic actions for a batch of envs with per-env recurrent state.
 

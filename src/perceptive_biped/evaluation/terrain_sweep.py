@@ -106,13 +106,16 @@ def terrain_sweep(
     tilt_rad: float = DEFAULT_TILT_RAD,
     randomize: bool = True,
     only: str | None = None,
+    pelvis_mass_scale: tuple[float, float] | None = None,
 ) -> dict:
     """Run ``episodes`` forward-1 m/s episodes of ``policy`` on ``terrain`` at each curriculum
     difficulty (2 kHz physics, ``threads`` MuJoCo threads). ``randomize`` draws each episode's
     masses, damping and friction from the training ranges with ``seed``, as ``evaluate`` does;
     without it every episode runs the nominal robot, as the reference code's benchmark did.
     ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
-    the other two nominal, to see which one costs the success. Returns ``{"rows": [...], ...}``:
+    the other two nominal, to see which one costs the success. ``pelvis_mass_scale`` draws the
+    pelvis mass factor from that range, every other draw unchanged
+    (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`). Returns ``{"rows": [...], ...}``:
     per difficulty the success rate and its standard error, the mean forward speed [m/s] and the
     :func:`failure_modes` counts, :func:`success_by_factor` (terciles of each randomised factor)
     and per motor the mean fraction of steps at which the clip to the target range
@@ -125,11 +128,12 @@ def terrain_sweep(
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
     if only is not None and (only not in RANDOMIZED_FACTORS or not randomize):
         raise ValueError(f"only must be one of {RANDOMIZED_FACTORS} with randomised dynamics, got {only!r} (randomize={randomize})")
-    ranges = None
+    if pelvis_mass_scale is not None and not randomize:
+        raise ValueError(f"pelvis_mass_scale needs randomised dynamics, got {pelvis_mass_scale!r} with randomize=False")
+    ranges = None if pelvis_mass_scale is None else DomainRandomizationConfig(pelvis_mass_scale=tuple(pelvis_mass_scale))
     if only is not None:
-        training = DomainRandomizationConfig()
         nominal = {f"{factor}_scale": (1.0, 1.0) for factor in RANDOMIZED_FACTORS if factor != only}
-        ranges = dataclasses.replace(training, **nominal)
+        ranges = dataclasses.replace(ranges or DomainRandomizationConfig(), **nominal)
     sim = experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges)
     start = time.perf_counter()
     rows = []
@@ -162,6 +166,7 @@ def terrain_sweep(
         "tilt_rad": tilt_rad,
         "pd_target_margin_rad": policy.pd_target_margin_rad,
         "dynamics": ("randomized" if only is None else f"{only} only") if randomize else "nominal",
+        "pelvis_mass_scale": None if pelvis_mass_scale is None else list(pelvis_mass_scale),
         "wall_s": round(time.perf_counter() - start, 1),
         "rows": rows,
     }
