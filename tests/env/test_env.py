@@ -346,3 +346,25 @@ def test_reset_speed_fraction_starts_the_robot_moving_along_its_command():
     assert (along[walking] > 0).all()
     with pytest.raises(ValueError, match="reset_speed_fraction"):
         EnvConfig(reset_speed_fraction=-0.1)
+
+
+def test_heading_target_integrates_the_commanded_yaw_rate_from_the_reset_yaw():
+    """ψ_target = ψ₀ + Σ ω_cmd·dt, and the heading term pays exp(−(wrap(ψ − ψ_target)/s)²) on MuJoCo's yaw."""
+    rewards = RewardConfig(**{name: 0.0 for name in RewardConfig.TERMS if name != "heading"}, heading=1.0)
+    env = small_env(num_envs=2, rewards=rewards, commands=CommandConfig(resample_during_episode=False), min_pelvis_height_m=0.0)
+    start = env.heading_target.clone()
+    quat = env.physics.qpos[:, 3:7]
+    yaw0 = np.arctan2(2 * (quat[:, 0] * quat[:, 3] + quat[:, 1] * quat[:, 2]), 1 - 2 * (quat[:, 2] ** 2 + quat[:, 3] ** 2))
+    np.testing.assert_allclose(start.numpy(), yaw0, atol=1e-5)
+    env.commands[:] = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    for step in range(1, 21):
+        _, reward, *_ = env.step(torch.zeros(2, 10))
+        np.testing.assert_allclose(env.heading_target.numpy(), start.numpy() + np.array([1.0, 0.0]) * step * env.policy_dt_s, atol=1e-6)
+        quat = env.physics.qpos[:, 3:7]
+        yaw = np.arctan2(2 * (quat[:, 0] * quat[:, 3] + quat[:, 1] * quat[:, 2]), 1 - 2 * (quat[:, 2] ** 2 + quat[:, 3] ** 2))
+        error = np.angle(np.exp(1j * (yaw - env.heading_target.numpy())))
+        np.testing.assert_allclose(reward.numpy(), np.exp(-((error / 0.5) ** 2)), rtol=1e-4, atol=1e-6)
+    # standing still under a 1 rad/s command falls behind its heading; under a forward one it keeps it
+    assert reward[0] < 0.5 < 0.9 < reward[1]
+    env.reset_envs(np.array([0]))
+    np.testing.assert_allclose(env.heading_target[0].item(), env.state.yaw[0].item(), atol=1e-6)

@@ -36,6 +36,7 @@ def make_inputs(**overrides) -> RewardInputs:
         swing_displacement=torch.zeros(n, 2, 3),
         foot_offset=torch.zeros(n, 2, 3),
         pelvis_height=torch.full((n,), 1.0),
+        heading_error=torch.zeros(n),
     )
     values.update({k: torch.as_tensor(v, dtype=values[k].dtype) for k, v in overrides.items()})
     values["gait_period_s"] = 0.7
@@ -231,3 +232,20 @@ def test_pelvis_height_reads_its_target_and_scale_from_the_config():
     assert float(value[0]) == pytest.approx(math.exp(-1.0), rel=1e-5)
     with pytest.raises(ValueError, match="pelvis_height_scale_m"):
         RewardConfig(pelvis_height_scale_m=0.0)
+
+
+@pytest.mark.parametrize("error_rad, expected", [(0.0, 1.0), (0.5, math.exp(-1.0)), (-0.25, math.exp(-0.25)), (math.pi / 2, math.exp(-(math.pi**2)))])
+def test_heading_is_a_gaussian_of_the_heading_error(error_rad, expected):
+    assert term("heading", heading_error=[error_rad]) == pytest.approx(expected, rel=1e-5)
+    wide = RewardConfig(heading_scale_rad=1.0)
+    assert float(REWARD_TERMS["heading"](make_inputs(heading_error=[error_rad]), wide)[0]) == pytest.approx(math.exp(-(error_rad**2)), rel=1e-5)
+    with pytest.raises(ValueError, match="heading_scale_rad"):
+        RewardConfig(heading_scale_rad=-0.1)
+
+
+def test_heading_is_off_by_default_so_the_reference_reward_is_unchanged():
+    assert RewardConfig().heading == 0.0
+    _, terms = compute_rewards(make_inputs(heading_error=[1.0]), RewardConfig(), 1.0)
+    assert "heading" not in terms
+    _, terms = compute_rewards(make_inputs(heading_error=[1.0]), RewardConfig(heading=0.3), 1.0)
+    assert float(terms["heading"][0]) == pytest.approx(0.3 * math.exp(-4.0), rel=1e-5)

@@ -33,7 +33,7 @@ from perceptive_biped.env.commands import COMMAND_KINDS, command_kind, sample_co
 from perceptive_biped.env.config import EnvConfig
 from perceptive_biped.env.randomization import sample_parameters
 from perceptive_biped.env.rewards import RewardInputs, compute_rewards
-from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_quat, rotate_into_heading, yaw_from_quat
+from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_quat, rotate_into_heading, wrap_angle, yaw_from_quat
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD, SIDES, CassieModel
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 from perceptive_biped.sensing.heights import FootHeightSampler
@@ -194,6 +194,8 @@ class CassieEnv:
         """Commanded path length ∫‖(v_x, v_y)_cmd‖ dt of each env's episode so far [m]."""
         self.commanded_displacement = torch.zeros(n, 2, device=dev)
         """Commanded displacement ∫ R(ψ) (v_x, v_y)_cmd dt [m], world frame, with the robot's actual yaw ψ."""
+        self.heading_target = torch.zeros(n, device=dev)
+        """Commanded heading ψ₀ + ∫ω_cmd dt of each env's episode [rad], ψ₀ its yaw at the reset."""
         self.randomization_factors = torch.ones(n, 4, device=dev)
         self.episode_returns = torch.zeros(n, device=dev)
         self.episode_term_sums = {name: torch.zeros(n, device=dev) for name in config.rewards.TERMS}
@@ -242,6 +244,7 @@ class CassieEnv:
         time_out = ((self.episode_length_buf >= self.max_episode_length) | off_field) & ~failed & ~diverged
 
         roll, pitch = roll_pitch_from_quat(state.base_quat)
+        self.heading_target += self.commands[:, 2] * self.policy_dt_s
         inputs = RewardInputs(
             base_lin_vel=rotate_into_heading(state.base_lin_vel_world, state.yaw),
             base_ang_vel=state.base_ang_vel,
@@ -267,6 +270,7 @@ class CassieEnv:
             foot_offset=state.feet_from_pelvis - self._home_foot_offset,
             pelvis_height=state.pelvis_height,
             stance_s=cfg.stance_ratio * cfg.gait_period_steps * self.policy_dt_s,
+            heading_error=wrap_angle(state.yaw - self.heading_target),
         )
         self.foot_anchor = torch.where(in_contact[..., None], state.foot_pos, self.foot_anchor)
         rewards, terms = compute_rewards(inputs, cfg.rewards, self.gait_clock_factor)
@@ -435,6 +439,7 @@ class CassieEnv:
             self.height_noise.reset(ids)
         self.state = self._read_state()
         self.foot_anchor[ids] = self.state.foot_pos[ids]
+        self.heading_target[ids] = self.state.yaw[ids]
 
     def _regenerate_terrain(self, env_ids: np.ndarray, ids: torch.Tensor) -> None:
         """Draw each reset env's terrain type and build it at its curriculum difficulty."""

@@ -143,6 +143,12 @@ class RewardConfig:
     pelvis_height: float = 0.0
     pelvis_height_target_m: float = 0.9
     pelvis_height_scale_m: float = 0.1
+    # not in the paper or the reference (weight 0): pays holding the commanded heading ψ₀ + ∫ω_cmd dt.
+    # The commands live in the heading frame, so nothing else resists a slow yaw drift, and our
+    # perceptive policies turn along stair steps instead of walking down them
+    # (docs/measurements/heading_drift/)
+    heading: float = 0.0
+    heading_scale_rad: float = 0.5
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
     foot_force_scale_n: float = 300.0
@@ -171,6 +177,7 @@ class RewardConfig:
         "swing_progress",
         "foot_placement",
         "pelvis_height",
+        "heading",
     )
 
     def __post_init__(self) -> None:
@@ -178,7 +185,7 @@ class RewardConfig:
             value = getattr(self, name)
             if not math.isfinite(value):
                 raise ValueError(f"RewardConfig.{name} must be finite, got {value!r}")
-        for name in ("contact_threshold_n", "foot_force_scale_n", "foot_speed_scale_m_s", "pelvis_height_target_m", "pelvis_height_scale_m"):
+        for name in ("contact_threshold_n", "foot_force_scale_n", "foot_speed_scale_m_s", "pelvis_height_target_m", "pelvis_height_scale_m", "heading_scale_rad"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RewardConfig.{name} must be > 0, got {getattr(self, name)!r}")
         _check_range("RewardConfig", "airtime_target_s", self.airtime_target_s, 0.0, 10.0)

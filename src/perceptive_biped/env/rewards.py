@@ -47,6 +47,8 @@ class RewardInputs:
             the heading frame (N, 2, 3) [m]: how far the foot is from where it stands under its hip.
         pelvis_height: pelvis height above the terrain under it (N,) [m].
         stance_s: how long each foot is in stance per gait period [s].
+        heading_error: pelvis yaw minus the commanded heading ψ₀ + ∫ω_cmd dt, wrapped to (−π, π]
+            (N,) [rad], ψ₀ the yaw at the episode's start.
     """
 
     base_lin_vel: torch.Tensor
@@ -73,6 +75,7 @@ class RewardInputs:
     foot_offset: torch.Tensor
     pelvis_height: torch.Tensor
     stance_s: float
+    heading_error: torch.Tensor
 
 
 def foot_frc(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -235,6 +238,12 @@ def pelvis_height(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     scale in m: an upright pelvis, at every command."""
     below = torch.clamp(cfg.pelvis_height_target_m - x.pelvis_height, min=0.0)
     return torch.exp(-((below / cfg.pelvis_height_scale_m) ** 2))
+
+
+def heading(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−(δ/s)²) with δ the heading error [rad] and s ``heading_scale_rad``: 1 on the commanded
+    heading, e⁻¹ at s off it, at every command."""
+    return torch.exp(-((x.heading_error / cfg.heading_scale_rad) ** 2))
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {

@@ -20,6 +20,11 @@ def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     )
 
 
+def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
+    """Angles [rad] wrapped to (−π, π]."""
+    return torch.pi - torch.remainder(torch.pi - angle, 2 * torch.pi)
+
+
 def yaw_from_quat(quat: torch.Tensor) -> torch.Tensor:
     """Heading [rad] of (..., 4) quaternions: the z angle of extrinsic x-y-z Euler angles."""
     w, x, y, z = quat.unbind(-1)
