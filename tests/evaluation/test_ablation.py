@@ -11,7 +11,7 @@ import torch
 from tensordict import TensorDict
 
 from perceptive_biped.env.cassie_env import RANDOMIZATION_FACTOR_NAMES
-from perceptive_biped.evaluation.ablation import FLAT_HEIGHT_M, HeightAblatedPolicy, ablate_heights, as_table, height_ablation
+from perceptive_biped.evaluation.ablation import FLAT_HEIGHT_M, HeightAblatedPolicy, ablate_heights, as_table, heading_change_summary, height_ablation
 from perceptive_biped.evaluation.policies import EvalPolicy, load_eval_policy
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 
@@ -155,3 +155,9 @@ def test_collate_checks_sums_real_pass_rates_and_refuses_mismatched_conditions(t
     (tmp_path / "odd.json").write_text(json.dumps(_check("odd", [("trench", 0.4, 0.9, 0.9)])))
     bad = subprocess.run([sys.executable, script, str(paths[0]), str(tmp_path / "odd.json")], capture_output=True, text=True)
     assert bad.returncode != 0 and "'odd' has columns" in bad.stderr
+
+
+def test_heading_change_summary_is_in_degrees_and_signed_left():
+    summary = heading_change_summary(np.radians([10.0, -30.0, 90.0]))
+    assert summary["median_abs_heading_change_deg"] == pytest.approx(30.0)
+    assert summary["mean_heading_change_deg"] == pytest.approx(70.0 / 3)

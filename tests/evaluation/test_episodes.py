@@ -97,6 +97,9 @@ def test_the_command_trace_is_in_the_heading_frame_like_the_commands(yaw_rotatio
         mujoco.mju_quat2Mat(rotation, env.physics.qpos[i, 3:7].copy())
         rotation = rotation.reshape(3, 3)
         np.testing.assert_allclose(trace["pelvis_roll_rad"][-1, i], np.arctan2(rotation[2, 1], rotation[2, 2]), atol=1e-5)
+        # the heading change: the final yaw from the same matrix against the spawn's π/2
+        change = np.angle(np.exp(1j * (np.arctan2(rotation[1, 0], rotation[0, 0]) - np.pi / 2)))
+        np.testing.assert_allclose(results.heading_change_rad[i], change, atol=1e-5)
     # on flat ground the lower foot sole stands at the ground (within a few cm while walking)
     gap = trace["pelvis_above_feet_m"] - trace["pelvis_height_m"]
     assert np.all(np.abs(np.median(gap, axis=0)) < 0.03)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 
@@ -68,6 +69,13 @@ class HeightAblatedPolicy(EvalPolicy):
         return super().act(TensorDict(ablated, batch_size=obs.batch_size))
 
 
+def heading_change_summary(heading_change_rad: np.ndarray) -> dict[str, float]:
+    """Median of |yaw change| over the episodes and the mean signed change [deg] (positive: a
+    left turn): commands live in the heading frame, so a policy may turn off its start heading."""
+    degrees = np.degrees(np.asarray(heading_change_rad, dtype=float))
+    return {"median_abs_heading_change_deg": float(np.median(np.abs(degrees))), "mean_heading_change_deg": float(degrees.mean())}
+
+
 def height_ablation(
     policy: EvalPolicy,
     conditions: tuple[tuple[str, float], ...] = DEFAULT_CONDITIONS,
@@ -100,7 +108,7 @@ def height_ablation(
         for name, size in conditions:
             obstacle = OBSTACLES[name](size, field)
             results = run_episodes(variant, env, obstacle.heights, obstacle.far_edge_x_m)
-            row = {"ablation": variant.mode, "obstacle": name, "size_m": size, **results.summary()}
+            row = {"ablation": variant.mode, "obstacle": name, "size_m": size, **results.summary(), **heading_change_summary(results.heading_change_rad)}
             # which robots fail to pass: slow descents came from light pelvises (docs/measurements/release_32M/)
             row["pass_by_factor"] = success_by_factor(results.passed, results.randomization_factors, bins=min(3, episodes), rate_key="pass_rate")
             rows.append(row)

@@ -25,7 +25,7 @@ import torch
 
 from perceptive_biped.env.cassie_env import CassieEnv
 from perceptive_biped.env.config import CommandConfig, DomainRandomizationConfig, EnvConfig
-from perceptive_biped.env.rotations import roll_pitch_from_quat, rotate_into_heading
+from perceptive_biped.env.rotations import roll_pitch_from_quat, rotate_into_heading, wrap_angle
 from perceptive_biped.robot.cassie import CassieModelConfig, HeightFieldConfig
 
 EVALUATION_FIELD = HeightFieldConfig(half_extent_m=11.0)
@@ -65,6 +65,9 @@ class EpisodeResults:
     clipped_target_fraction: np.ndarray | None = None
     """(N, 10) per episode and motor (``MOTOR_NAMES`` order), the fraction of its steps whose PD
     target the policy put beyond the target range, so that the clip decided the torque."""
+    heading_change_rad: np.ndarray | None = None
+    """(N,) each episode's pelvis yaw at its end (or fall) minus its yaw at the start, wrapped to
+    (−π, π] [rad]: the drift that the heading-frame commands leave unchecked."""
 
     def summary(self) -> dict[str, float]:
         """Means and standard errors of the mean."""
@@ -148,6 +151,7 @@ def run_episodes(
     obs = env.reset()
     # read now: with auto-reset on, an env that falls redraws them for an episode nobody counts
     factors = env.randomization_factors.cpu().numpy().copy()
+    start_yaw = env.state.yaw.clone()
     policy.reset(n)
     device = env.device
     alive = torch.ones(n, dtype=torch.bool, device=device)
@@ -203,6 +207,8 @@ def run_episodes(
         length_steps=steps.cpu().numpy(),
         randomization_factors=factors,
         clipped_target_fraction=(clipped_steps / steps.clamp(min=1)[:, None]).cpu().numpy(),
+        # an env that ended keeps its final state (auto_reset off), so this is its last yaw
+        heading_change_rad=wrap_angle(env.state.yaw - start_yaw).cpu().numpy(),
     )
     if record:
         results.trace = {k: np.stack(v) for k, v in trace.items()}
