@@ -58,7 +58,7 @@ def main() -> None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = height_ablation(
         policy, tuple(args.condition or DEFAULT_CONDITIONS), tuple(args.mode or ABLATIONS), args.episodes, args.seed, args.threads, args.sim_hz,
-        None if args.pelvis_mass_scale is None else tuple(args.pelvis_mass_scale),
+        args.pelvis_mass_scale,
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

@@ -54,8 +54,9 @@ def main() -> None:
     policy = load_eval_policy(args.policy, seed=args.seed)
     if args.pd_target_margin_rad is not None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
-    result = terrain_sweep(policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only,
-        None if args.pelvis_mass_scale is None else tuple(args.pelvis_mass_scale),
+    result = terrain_sweep(
+        policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only,
+        args.pelvis_mass_scale,
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

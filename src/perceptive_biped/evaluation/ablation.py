@@ -109,7 +109,7 @@ def height_ablation(
             obstacle = OBSTACLES[name](size, field)
             results = run_episodes(variant, env, obstacle.heights, obstacle.far_edge_x_m)
             row = {"ablation": variant.mode, "obstacle": name, "size_m": size, **results.summary(), **heading_change_summary(results.heading_change_rad)}
-            # which robots fail to pass: slow descents came from light pelvises (docs/measurements/release_32M/)
+            # which robots fail to pass: light pelvises turn on descents (docs/measurements/heading_drift/)
             row["pass_by_factor"] = success_by_factor(results.passed, results.randomization_factors, bins=min(3, episodes), rate_key="pass_rate")
             rows.append(row)
     return {
