@@ -8,7 +8,9 @@ success holds, and whether its falls are tipping over or the pelvis-height crite
 level pelvis over higher ground (:mod:`perceptive_biped.evaluation.terrain_sweep`).
 ``--dynamics nominal`` runs the unrandomised robot, as the reference code's benchmark did (our
 ``evaluate`` draws each episode's masses, damping and friction from the training ranges);
-``--only damping`` (or ``mass``, ``friction``) draws that factor alone. On squares,
+``--dynamics reference`` draws friction per geom, as the reference code trained (a foot–terrain
+contact gets the larger of two draws); ``--only damping`` (or ``mass``, ``friction``) draws that
+factor alone. On squares,
 c = 0.75 has the reference code's tile relief (U(0.1, 0.4) m against the paper's U(0, 0.4) m).
 ``--pd-target-margin-rad`` runs the policy on a robot whose PD targets may pass the joint limits by
 another margin than the one it trained on (``CassieModelConfig.pd_target_margin_rad``).
@@ -41,7 +43,8 @@ def main() -> None:
     parser.add_argument("--tilt-rad", type=float, default=DEFAULT_TILT_RAD, help="roll or pitch [rad] beyond which a fall is 'tipped'")
     parser.add_argument(
         "--dynamics", choices=DYNAMICS, default="randomized",
-        help="randomized: masses, damping and friction drawn per episode (as evaluate); nominal: the reference benchmark's unrandomised robot",
+        help="randomized: masses, damping and friction drawn per episode (as evaluate); nominal: the reference benchmark's unrandomised robot; "
+        "reference: randomized with friction drawn per geom, as the reference code trained",
     )
     parser.add_argument("--only", choices=RANDOMIZED_FACTORS, help="randomise this factor alone (the others nominal)")
     parser.add_argument(
@@ -55,8 +58,8 @@ def main() -> None:
     if args.pd_target_margin_rad is not None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = terrain_sweep(
-        policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics == "randomized", args.only,
-        args.pelvis_mass_scale,
+        policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics != "nominal", args.only,
+        args.pelvis_mass_scale, "per_geom" if args.dynamics == "reference" else "per_env",
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

@@ -574,7 +574,8 @@ class EvaluateArgs:
     """MuJoCo C threads and torch threads (0 = all cores; cores / processes when evaluations run side by side)."""
     dynamics: str = "randomized"
     """randomized: each episode's masses, damping and friction drawn from the training ranges;
-    nominal: the unrandomised robot, the reference code's benchmark protocol."""
+    nominal: the unrandomised robot, the reference code's benchmark protocol; reference: the
+    training ranges with friction drawn per geom, as the reference code trained."""
 
 
 def run_evaluate(args: EvaluateArgs) -> dict:

@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
+import torch
 
-from perceptive_biped.env import CassieEnv, CommandConfig, DomainRandomizationConfig, EnvConfig
+from perceptive_biped.env import NUM_ACTIONS, CassieEnv, CommandConfig, DomainRandomizationConfig, EnvConfig
 from perceptive_biped.env.commands import sample_commands
-from perceptive_biped.env.randomization import sample_parameters
+from perceptive_biped.env.randomization import effective_friction_factor, sample_parameters
 
 
 def classify(commands: np.ndarray) -> np.ndarray:
@@ -202,3 +203,50 @@ def test_pelvis_mass_scale_rejects_bad_ranges_and_a_missing_pelvis():
     nominal = {"dof_damping": np.ones(3), "body_mass": np.ones(4), "body_inertia": np.ones((4, 3)), "geom_friction": np.ones((2, 3))}
     with pytest.raises(ValueError, match="pelvis_body=None"):
         sample_parameters(np.random.default_rng(0), 2, nominal, DomainRandomizationConfig(pelvis_mass_scale=(1.0, 1.0)))
+
+
+def test_per_geom_friction_draws_every_coefficient_and_reports_the_contact_friction_mujoco_uses():
+    """Reference-style friction: each geom's coefficients drawn alone; the privileged factor is the
+    mean over both feet of the slide friction in MuJoCo's own foot–terrain contacts."""
+    config = EnvConfig(num_envs=3, num_threads=1, randomization=DomainRandomizationConfig(friction_draw="per_geom"))
+    env = CassieEnv(config)
+    env.reset()
+    indices = env.cassie.indices
+    terrain, feet = indices.terrain_geom, indices.foot_geoms
+    frictions = env.physics.parameters("geom_friction")
+    ratio = frictions / env.cassie.nominal["geom_friction"]
+    assert ratio.min() >= 0.5 and ratio.max() <= 1.1
+    assert len(np.unique(np.round(ratio[0], 9))) > 0.9 * ratio[0].size  # no longer one factor per env
+    for _ in range(40):  # let both soles settle on the ground
+        env.step(torch.zeros(3, NUM_ACTIONS))
+    for i in range(3):
+        data = env.physics.get_data(i)
+        contact_friction = {}
+        for c in data.contact[: data.ncon] if data.ncon else []:
+            pair = {int(c.geom1), int(c.geom2)}
+            for foot in feet:
+                if pair == {terrain, int(foot)}:
+                    contact_friction.setdefault(int(foot), set()).add(round(float(c.friction[0]), 12))
+        assert set(contact_friction) == set(feet.tolist()), f"env {i}: feet in contact {contact_friction}"
+        per_foot = [contact_friction[int(foot)].pop() for foot in feet]
+        np.testing.assert_allclose(env.randomization_factors[i, 0].item(), np.mean(per_foot), rtol=1e-6)
+
+
+def test_per_geom_friction_puts_one_ninth_of_the_contacts_below_0_7():
+    """With two independent U(0.5, 1.1) draws per contact pair, P(max < 0.7) = (0.2 / 0.6)² = 1/9
+    (one factor per env: 1/3)."""
+    env = CassieEnv(EnvConfig(num_envs=1, num_threads=1))
+    nominal, indices = env.cassie.nominal, env.cassie.indices
+    count = 20000
+    for draw, expected in (("per_geom", 1 / 9), ("per_env", 1 / 3)):
+        params = sample_parameters(
+            np.random.default_rng(1), count, nominal, DomainRandomizationConfig(friction_draw=draw),
+            pelvis_body=indices.pelvis_body, contact_geoms=(indices.terrain_geom, tuple(indices.foot_geoms.tolist())),
+        )
+        left = effective_friction_factor(params.fields["geom_friction"], nominal["geom_friction"], indices.terrain_geom, (int(indices.foot_geoms[0]),))
+        below = np.mean(left < 0.7)
+        assert abs(below - expected) < 4 * np.sqrt(expected * (1 - expected) / count), (draw, below)
+    with pytest.raises(ValueError, match="friction_draw must be one of \\('per_env', 'per_geom'\\), got 'per_pair'"):
+        DomainRandomizationConfig(friction_draw="per_pair")
+    with pytest.raises(ValueError, match="needs contact_geoms"):
+        sample_parameters(np.random.default_rng(0), 2, nominal, DomainRandomizationConfig(friction_draw="per_geom"))

@@ -269,7 +269,7 @@ def test_a_run_directory_loads_its_latest_checkpoint(tiny_teacher):
         load_eval_policy(checkpoint.parent)  # checkpoints/ itself is neither
 
 
-def test_nominal_dynamics_run_the_unrandomised_robot_and_do_not_merge_with_randomised_runs(tmp_path):
+def test_nominal_and_reference_dynamics_run_their_robots_and_do_not_merge_with_randomised_runs(tmp_path):
     from perceptive_biped.cli import EvaluateArgs, ReportArgs, run_evaluate, run_report
     from perceptive_biped.evaluation.experiments import merge_results
 
@@ -282,7 +282,15 @@ def test_nominal_dynamics_run_the_unrandomised_robot_and_do_not_merge_with_rando
     assert flat["nominal"]["speed_sem"] == 0.0 < flat["randomized"]["speed_sem"]
     hills = {r["dynamics"]: next(row for row in r["results"] if row["condition"] == "hills") for r in (nominal, randomized)}
     assert hills["nominal"]["mean_speed"] != hills["randomized"]["mean_speed"]
-    with pytest.raises(ValueError, match=r"unknown dynamics 'light'; allowed: \('randomized', 'nominal'\)"):
+    # the reference code's per-geom friction: the same mass and damping draws, other frictions
+    reference = run_experiment("terrain", zero, episodes=2, dynamics="reference")
+    assert reference["dynamics"] == "reference"
+    flat["reference"] = next(row for row in reference["results"] if row["condition"] == "flat")
+    assert flat["reference"]["mean_speed"] != flat["randomized"]["mean_speed"] and flat["reference"]["speed_sem"] > 0.0
+    write_outputs(reference, tmp_path / "reference")
+    report = run_report(ReportArgs(from_=(tmp_path / "reference",), out=tmp_path / "reference_report")).read_text()
+    assert "friction drawn per geom" in report and "reference dynamics" in report
+    with pytest.raises(ValueError, match=r"unknown dynamics 'light'; allowed: \('randomized', 'nominal', 'reference'\)"):
         run_experiment("terrain", zero, episodes=2, dynamics="light")
     renamed = json.loads(json.dumps(randomized).replace('"zero"', '"other"'))
     with pytest.raises(ValueError, match="cannot merge terrain results with dynamics nominal and randomized"):
@@ -292,7 +300,7 @@ def test_nominal_dynamics_run_the_unrandomised_robot_and_do_not_merge_with_rando
     write_outputs(nominal, tmp_path / "nominal")
     report = run_report(ReportArgs(from_=(tmp_path / "nominal",), out=tmp_path / "merged")).read_text()
     assert "on the nominal robot" in report and "nominal dynamics" in report
-    with pytest.raises(SystemExit, match=r"--dynamics must be one of \('randomized', 'nominal'\), got 'light'"):
+    with pytest.raises(SystemExit, match=r"--dynamics must be one of \('randomized', 'nominal', 'reference'\), got 'light'"):
         run_evaluate(EvaluateArgs(policy=("zero",), experiment="terrain", episodes=2, dynamics="light", out=tmp_path / "bad"))
     assert not (tmp_path / "bad").exists()
 

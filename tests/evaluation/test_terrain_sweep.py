@@ -64,6 +64,9 @@ def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
     assert result["dynamics"] == "randomized"
     nominal = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, randomize=False)
     assert nominal["dynamics"] == "nominal" and nominal["rows"][0]["mean_speed"] != result["rows"][0]["mean_speed"]
+    reference = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, friction_draw="per_geom")
+    assert reference["dynamics"] == "reference" and reference["friction_draw"] == "per_geom"
+    assert reference["rows"][0]["mean_speed"] != result["rows"][0]["mean_speed"]
     # zero actions hold the neutral targets, inside every range
     assert result["pd_target_margin_rad"] == 0.0 and set(result["rows"][0]["clipped_target_fraction"].values()) == {0.0}
     # header, then per difficulty one line, one for the knee targets and one per randomised factor (four); nominal has none

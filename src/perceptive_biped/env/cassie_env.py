@@ -58,7 +58,7 @@ PROPRIOCEPTION_LAYOUT = (
 PROPRIOCEPTION_DIM = sum(size for _, size, _ in PROPRIOCEPTION_LAYOUT)
 HEIGHTS_DIM = 2 * HEIGHT_POINTS_PER_FOOT
 RANDOMIZATION_FACTOR_LAYOUT = (
-    ("friction_factor", 1, "friction randomisation factor"),
+    ("friction_factor", 1, "effective foot–terrain friction randomisation factor"),
     ("mass_factor", 1, "mean body-mass randomisation factor"),
     ("pelvis_mass_factor", 1, "pelvis mass randomisation factor"),
     ("damping_factor", 1, "mean damping randomisation factor (damped DOFs)"),
@@ -397,7 +397,11 @@ class CassieEnv:
         if count == 0:
             return
         cfg = self.config
-        params = sample_parameters(self.rng, count, self.cassie.nominal, cfg.randomization, pelvis_body=self.cassie.indices.pelvis_body)
+        indices = self.cassie.indices
+        params = sample_parameters(
+            self.rng, count, self.cassie.nominal, cfg.randomization, pelvis_body=indices.pelvis_body,
+            contact_geoms=(indices.terrain_geom, tuple(indices.foot_geoms.tolist())),
+        )
         self.physics.set_parameters(env_ids, **params.fields)
         damped = self.cassie.nominal["dof_damping"] > 0
         factors = np.stack(

@@ -85,8 +85,12 @@ class DomainRandomizationConfig:
     """Per-reset multiplicative randomisation (Siekmann RSS-21 ranges, as the reference).
 
     Damping: each DOF independently; mass: each body independently, with its inertia scaled
-    by the same factor; friction: one factor per env applied to every geom, so MuJoCo's
-    max-rule over contact pairs keeps the effective friction inside the range.
+    by the same factor; friction (``friction_draw``): ``per_env`` draws one factor per env for
+    every geom, so MuJoCo's max-rule over contact pairs keeps the effective friction uniform
+    over the range; ``per_geom`` draws every coefficient of every geom independently, as the
+    reference code does, so a foot–terrain contact gets the larger of two draws (the effective
+    factor has density rising towards the top of the range; 1/9 of the draws fall below 0.7
+    of the default (0.5, 1.1), against 1/3 per env).
     ``pelvis_mass_scale`` gives the pelvis its own range (None: ``mass_scale``, like every body).
     It maps the pelvis's own uniform draw onto that range, so with the same seed every other
     factor, terrain and noise stays the same: an intervention on the pelvis mass alone.
@@ -97,8 +101,13 @@ class DomainRandomizationConfig:
     mass_scale: tuple[float, float] = (0.5, 1.7)
     friction_scale: tuple[float, float] = (0.5, 1.1)
     pelvis_mass_scale: tuple[float, float] | None = None
+    friction_draw: str = "per_env"
+
+    FRICTION_DRAWS = ("per_env", "per_geom")
 
     def __post_init__(self) -> None:
+        if self.friction_draw not in self.FRICTION_DRAWS:
+            raise ValueError(f"DomainRandomizationConfig.friction_draw must be one of {self.FRICTION_DRAWS}, got {self.friction_draw!r}")
         for name in ("damping_scale", "mass_scale", "friction_scale"):
             _check_factor_range("DomainRandomizationConfig", name, getattr(self, name))
         if self.pelvis_mass_scale is not None:

@@ -33,9 +33,19 @@ STEP_HEIGHTS_M = tuple(round(0.05 * k, 2) for k in range(1, 11))
 TRENCH_WIDTHS_M = tuple(round(0.05 * k, 2) for k in range(1, 11))
 STAIR_RISES_M = tuple(round(0.06 + 0.02 * k, 2) for k in range(8))
 COMMAND_AXES = ("v_x", "v_y", "omega_z")
-DYNAMICS = ("randomized", "nominal")
+DYNAMICS = ("randomized", "nominal", "reference")
 """Robot dynamics of an evaluation: masses, damping and friction drawn per episode from the
-training ranges, or the nominal robot (see :func:`run_experiment`)."""
+training ranges; the nominal robot; or the training ranges with the reference code's per-geom
+friction draws (see :func:`run_experiment`)."""
+
+
+def randomization_for(dynamics: str) -> tuple[bool, DomainRandomizationConfig | None]:
+    """(randomise?, ranges or None for the training ones) of evaluation ``dynamics``."""
+    if dynamics not in DYNAMICS:
+        raise ValueError(f"unknown dynamics {dynamics!r}; allowed: {DYNAMICS}")
+    if dynamics == "reference":
+        return True, DomainRandomizationConfig(friction_draw="per_geom")
+    return dynamics == "randomized", None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -243,13 +253,14 @@ def run_experiment(
     ``dynamics`` is one of ``DYNAMICS``: ``randomized`` draws each episode's masses, damping and
     friction from the training ranges, ``nominal`` runs the unrandomised robot (the reference
     benchmark's protocol; a deterministic policy's episodes on one obstacle then differ by
-    floating-point rounding only, a student's also by its height noise). ``progress`` shows a bar over (policy,
-    condition) pairs on stderr."""
+    floating-point rounding only, a student's also by its height noise), ``reference`` draws from
+    the training ranges with friction per geom, as the reference code trained (the foot–terrain
+    contact gets the larger of two draws). ``progress`` shows a bar over (policy, condition)
+    pairs on stderr."""
     from tqdm import tqdm
 
-    if dynamics not in DYNAMICS:
-        raise ValueError(f"unknown dynamics {dynamics!r}; allowed: {DYNAMICS}")
-    sim = SimChoice(sim_backend, device, threads, randomize=dynamics == "randomized")
+    randomize, ranges = randomization_for(dynamics)
+    sim = SimChoice(sim_backend, device, threads, randomize=randomize, randomization=ranges)
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; allowed: {EXPERIMENTS + ('all',)}")
     if episodes < 2:

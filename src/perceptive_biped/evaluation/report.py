@@ -176,6 +176,8 @@ def write_report(results: dict[str, dict], out_dir: Path) -> Path:
         protocol = "on the nominal robot (no domain randomisation, the reference code's benchmark protocol: a deterministic teacher or baseline has nothing but floating-point rounding to vary its episodes on one obstacle, only a student's height noise differs)"
     elif dynamics == ["randomized"]:
         protocol = "each with its own domain randomisation"
+    elif dynamics == ["reference"]:
+        protocol = "each with its own domain randomisation, friction drawn per geom as the reference code trained (a foot–terrain contact gets the larger of two draws)"
     else:
         protocol = "with the dynamics given per experiment below"
     lines.append(f"Success = no fall in the 300-step episode (the paper's metric); pass = success and the pelvis ended beyond the obstacle's far edge. Values are means ± standard errors over exactly N episodes per condition, {protocol}; students see nominal noise.")

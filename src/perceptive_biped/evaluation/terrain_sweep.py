@@ -107,6 +107,7 @@ def terrain_sweep(
     randomize: bool = True,
     only: str | None = None,
     pelvis_mass_scale: tuple[float, float] | None = None,
+    friction_draw: str = "per_env",
 ) -> dict:
     """Run ``episodes`` forward-1 m/s episodes of ``policy`` on ``terrain`` at each curriculum
     difficulty (2 kHz physics, ``threads`` MuJoCo threads). ``randomize`` draws each episode's
@@ -115,7 +116,8 @@ def terrain_sweep(
     ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
     the other two nominal, to see which one costs the success. ``pelvis_mass_scale`` draws the
     pelvis mass factor from that range, every other draw unchanged
-    (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`). Returns ``{"rows": [...], ...}``:
+    (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`), ``friction_draw``
+    (``per_env`` or ``per_geom``, the reference code's) how friction is drawn. Returns ``{"rows": [...], ...}``:
     per difficulty the success rate and its standard error, the mean forward speed [m/s] and the
     :func:`failure_modes` counts, :func:`success_by_factor` (terciles of each randomised factor)
     and per motor the mean fraction of steps at which the clip to the target range
@@ -130,10 +132,12 @@ def terrain_sweep(
         raise ValueError(f"only must be one of {RANDOMIZED_FACTORS} with randomised dynamics, got {only!r} (randomize={randomize})")
     if pelvis_mass_scale is not None and not randomize:
         raise ValueError(f"pelvis_mass_scale needs randomised dynamics, got {pelvis_mass_scale!r} with randomize=False")
-    ranges = None if pelvis_mass_scale is None else DomainRandomizationConfig(pelvis_mass_scale=tuple(pelvis_mass_scale))
+    ranges = DomainRandomizationConfig(
+        pelvis_mass_scale=None if pelvis_mass_scale is None else tuple(pelvis_mass_scale), friction_draw=friction_draw
+    )
     if only is not None:
         nominal = {f"{factor}_scale": (1.0, 1.0) for factor in RANDOMIZED_FACTORS if factor != only}
-        ranges = dataclasses.replace(ranges or DomainRandomizationConfig(), **nominal)
+        ranges = dataclasses.replace(ranges, **nominal)
     sim = experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges)
     start = time.perf_counter()
     rows = []
@@ -165,7 +169,8 @@ def terrain_sweep(
         "seed": seed,
         "tilt_rad": tilt_rad,
         "pd_target_margin_rad": policy.pd_target_margin_rad,
-        "dynamics": ("randomized" if only is None else f"{only} only") if randomize else "nominal",
+        "dynamics": ((("reference" if friction_draw == "per_geom" else "randomized") if only is None else f"{only} only") if randomize else "nominal"),
+        "friction_draw": friction_draw if randomize else None,
         "pelvis_mass_scale": None if pelvis_mass_scale is None else list(pelvis_mass_scale),
         "wall_s": round(time.perf_counter() - start, 1),
         "rows": rows,

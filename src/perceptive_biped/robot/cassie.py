@@ -287,6 +287,13 @@ def _add_foot_sites_and_sensors(spec: mujoco.MjSpec) -> None:
             )
 
 
+def _colliding_geom(model: mujoco.MjModel, body: int) -> int:
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_contype[g]]
+    if len(geoms) != 1:
+        raise ValueError(f"body {model.body(body).name!r} has {len(geoms)} colliding geoms, expected exactly one")
+    return geoms[0]
+
+
 @dataclasses.dataclass(frozen=True)
 class CassieIndices:
     """Name-based index maps into ``qpos``, ``qvel`` and ``sensordata`` of the compiled model."""
@@ -304,6 +311,8 @@ class CassieIndices:
     sensor: dict[str, slice]
     pelvis_body: int
     foot_bodies: np.ndarray
+    foot_geoms: np.ndarray
+    """The colliding geom (the sole capsule) of each foot body, L then R."""
     terrain_geom: int
     terrain_hfield: int
 
@@ -326,6 +335,7 @@ class CassieIndices:
             sensor=sensor,
             pelvis_body=model.body("cassie-pelvis").id,
             foot_bodies=np.array([model.body(f"{s}-foot").id for s in SIDES]),
+            foot_geoms=np.array([_colliding_geom(model, model.body(f"{s}-foot").id) for s in SIDES]),
             terrain_geom=model.geom(TERRAIN_NAME).id,
             terrain_hfield=model.hfield(TERRAIN_NAME).id,
         )
