@@ -238,14 +238,18 @@ def test_per_geom_friction_puts_one_ninth_of_the_contacts_below_0_7():
     env = CassieEnv(EnvConfig(num_envs=1, num_threads=1))
     nominal, indices = env.cassie.nominal, env.cassie.indices
     count = 20000
+    drawn = {}
     for draw, expected in (("per_geom", 1 / 9), ("per_env", 1 / 3)):
-        params = sample_parameters(
+        params = drawn[draw] = sample_parameters(
             np.random.default_rng(1), count, nominal, DomainRandomizationConfig(friction_draw=draw),
             pelvis_body=indices.pelvis_body, contact_geoms=(indices.terrain_geom, tuple(indices.foot_geoms.tolist())),
         )
         left = effective_friction_factor(params.fields["geom_friction"], nominal["geom_friction"], indices.terrain_geom, (int(indices.foot_geoms[0]),))
         below = np.mean(left < 0.7)
         assert abs(below - expected) < 4 * np.sqrt(expected * (1 - expected) / count), (draw, below)
+    # masses and damping are drawn first, so the same seed gives both the same ones
+    np.testing.assert_array_equal(drawn["per_geom"].mass_factor, drawn["per_env"].mass_factor)
+    np.testing.assert_array_equal(drawn["per_geom"].damping_factor, drawn["per_env"].damping_factor)
     with pytest.raises(ValueError, match="friction_draw must be one of \\('per_env', 'per_geom'\\), got 'per_pair'"):
         DomainRandomizationConfig(friction_draw="per_pair")
     with pytest.raises(ValueError, match="needs contact_geoms"):

@@ -89,8 +89,8 @@ class DomainRandomizationConfig:
     every geom, so MuJoCo's max-rule over contact pairs keeps the effective friction uniform
     over the range; ``per_geom`` draws every coefficient of every geom independently, as the
     reference code does, so a foot–terrain contact gets the larger of two draws (the effective
-    factor has density rising towards the top of the range; 1/9 of the draws fall below 0.7
-    of the default (0.5, 1.1), against 1/3 per env).
+    factor has density rising towards the top of the range: with the default (0.5, 1.1), 1/9
+    of the foot–terrain contacts fall below × 0.7, against 1/3 per env).
     ``pelvis_mass_scale`` gives the pelvis its own range (None: ``mass_scale``, like every body).
     It maps the pelvis's own uniform draw onto that range, so with the same seed every other
     factor, terrain and noise stays the same: an intervention on the pelvis mass alone.

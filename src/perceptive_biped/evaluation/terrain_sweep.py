@@ -139,6 +139,12 @@ def terrain_sweep(
         nominal = {f"{factor}_scale": (1.0, 1.0) for factor in RANDOMIZED_FACTORS if factor != only}
         ranges = dataclasses.replace(ranges, **nominal)
     sim = experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges)
+    if not randomize:
+        dynamics = "nominal"
+    elif only is not None:
+        dynamics = f"{only} only"
+    else:
+        dynamics = "reference" if friction_draw == "per_geom" else "randomized"
     start = time.perf_counter()
     rows = []
     for difficulty in difficulties:
@@ -169,7 +175,7 @@ def terrain_sweep(
         "seed": seed,
         "tilt_rad": tilt_rad,
         "pd_target_margin_rad": policy.pd_target_margin_rad,
-        "dynamics": ((("reference" if friction_draw == "per_geom" else "randomized") if only is None else f"{only} only") if randomize else "nominal"),
+        "dynamics": dynamics,
         "friction_draw": friction_draw if randomize else None,
         "pelvis_mass_scale": None if pelvis_mass_scale is None else list(pelvis_mass_scale),
         "wall_s": round(time.perf_counter() - start, 1),
