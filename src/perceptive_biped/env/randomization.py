@@ -61,10 +61,10 @@ def sample_parameters(
             geom_factor = rng.uniform(*config.friction_scale, size=(count, *nominal["geom_friction"].shape))
         else:
             friction = rng.uniform(*config.friction_scale, size=(count,))
-            geom_factor = np.broadcast_to(friction[:, None, None], (count, 1, 1))
+            geom_factor = friction[:, None, None]
     else:
         damping, mass, friction = np.ones((count, ndof)), np.ones((count, nbody)), np.ones(count)
-        geom_factor = np.ones((count, 1, 1))
+        geom_factor = friction[:, None, None]
     geom_friction = nominal["geom_friction"] * geom_factor
     if per_geom:
         friction = effective_friction_factor(geom_friction, nominal["geom_friction"], *contact_geoms)
