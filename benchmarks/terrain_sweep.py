@@ -58,8 +58,8 @@ def main() -> None:
     if args.pd_target_margin_rad is not None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = terrain_sweep(
-        policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics != "nominal", args.only,
-        args.pelvis_mass_scale, "per_geom" if args.dynamics == "reference" else "per_env",
+        policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics, args.only,
+        args.pelvis_mass_scale,
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

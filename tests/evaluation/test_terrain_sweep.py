@@ -62,9 +62,9 @@ def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
         assert row["fell"] == row["tipped"] + row["upright"] == round(2 * (1 - row["success_rate"]))
     assert terrain_sweep(policy, "squares", (0.5, 1.0), episodes=2, seed=3)["rows"] == result["rows"]
     assert result["dynamics"] == "randomized"
-    nominal = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, randomize=False)
+    nominal = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, dynamics="nominal")
     assert nominal["dynamics"] == "nominal" and nominal["rows"][0]["mean_speed"] != result["rows"][0]["mean_speed"]
-    reference = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, friction_draw="per_geom")
+    reference = terrain_sweep(policy, "squares", (0.5,), episodes=2, seed=3, dynamics="reference")
     assert reference["dynamics"] == "reference" and reference["friction_draw"] == "per_geom"
     assert reference["rows"][0]["mean_speed"] != result["rows"][0]["mean_speed"]
     # zero actions hold the neutral targets, inside every range
@@ -79,6 +79,8 @@ def test_the_sweep_counts_every_fall_and_repeats_with_the_seed():
         terrain_sweep(policy, "squares", (0.0,), episodes=2)
     with pytest.raises(ValueError, match="episodes must be >= 2"):
         terrain_sweep(policy, "squares", (1.0,), episodes=1)
+    with pytest.raises(ValueError, match=r"unknown dynamics 'icy'; allowed: \('randomized', 'nominal', 'reference'\)"):
+        terrain_sweep(policy, "squares", (1.0,), episodes=2, dynamics="icy")
 
 
 def test_the_benchmark_script_prints_one_json_object():
@@ -123,8 +125,11 @@ def test_one_factor_alone_is_drawn_and_the_others_stay_nominal():
     assert set(sweep["rows"][0]["success_by_factor"]) == {"friction_factor"}  # the only factor drawn
     with pytest.raises(ValueError, match=r"only must be one of \('damping', 'mass', 'friction'\).*got 'ice'"):
         terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="ice")
-    with pytest.raises(ValueError, match="with randomised dynamics, got 'mass' \\(randomize=False\\)"):
-        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, randomize=False, only="mass")
+    with pytest.raises(ValueError, match="with randomised dynamics, got 'mass' \\(dynamics='nominal'\\)"):
+        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, dynamics="nominal", only="mass")
+    # one factor alone under the reference code's draws keeps its per-geom friction
+    reference_friction = terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, dynamics="reference", only="friction")
+    assert reference_friction["dynamics"] == "friction only" and reference_friction["friction_draw"] == "per_geom"
 
 
 def test_success_by_factor_splits_the_episodes_into_equal_count_groups_of_each_varied_factor():
@@ -160,6 +165,6 @@ def test_pelvis_mass_scale_pins_the_pelvis_and_keeps_the_other_draws():
     assert bounds(pinned_groups["friction_factor"]) == bounds(free_groups["friction_factor"])
     assert bounds(pinned_groups["damping_factor"]) == bounds(free_groups["damping_factor"])
     with pytest.raises(ValueError, match="pelvis_mass_scale needs randomised dynamics"):
-        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, randomize=False, pelvis_mass_scale=(0.7, 0.7))
+        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, dynamics="nominal", pelvis_mass_scale=(0.7, 0.7))
     only = terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="friction", pelvis_mass_scale=(0.7, 0.7))
     assert set(only["rows"][0]["success_by_factor"]) == {"friction_factor"}

@@ -104,20 +104,20 @@ def terrain_sweep(
     seed: int = 0,
     threads: int = 1,
     tilt_rad: float = DEFAULT_TILT_RAD,
-    randomize: bool = True,
+    dynamics: str = "randomized",
     only: str | None = None,
     pelvis_mass_scale: tuple[float, float] | None = None,
-    friction_draw: str = "per_env",
 ) -> dict:
     """Run ``episodes`` forward-1 m/s episodes of ``policy`` on ``terrain`` at each curriculum
-    difficulty (2 kHz physics, ``threads`` MuJoCo threads). ``randomize`` draws each episode's
-    masses, damping and friction from the training ranges with ``seed``, as ``evaluate`` does;
-    without it every episode runs the nominal robot, as the reference code's benchmark did.
+    difficulty (2 kHz physics, ``threads`` MuJoCo threads). ``dynamics`` is one of
+    :data:`~perceptive_biped.evaluation.experiments.DYNAMICS`, as for ``evaluate``: ``randomized``
+    draws each episode's masses, damping and friction from the training ranges with ``seed``,
+    ``nominal`` runs the unrandomised robot (the reference code's benchmark) and ``reference``
+    draws friction per geom (the reference code's training draws).
     ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
     the other two nominal, to see which one costs the success. ``pelvis_mass_scale`` draws the
     pelvis mass factor from that range, every other draw unchanged
-    (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`), ``friction_draw``
-    (``per_env`` or ``per_geom``, the reference code's) how friction is drawn. Returns ``{"rows": [...], ...}``:
+    (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`). Returns ``{"rows": [...], ...}``:
     per difficulty the success rate and its standard error, the mean forward speed [m/s] and the
     :func:`failure_modes` counts, :func:`success_by_factor` (terciles of each randomised factor)
     and per motor the mean fraction of steps at which the clip to the target range
@@ -128,23 +128,19 @@ def terrain_sweep(
         raise ValueError(f"difficulties must be a non-empty list in (0, 1], got {difficulties!r}")
     if episodes < 2:
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
+    randomize, ranges = experiments.randomization_for(dynamics)
     if only is not None and (only not in RANDOMIZED_FACTORS or not randomize):
-        raise ValueError(f"only must be one of {RANDOMIZED_FACTORS} with randomised dynamics, got {only!r} (randomize={randomize})")
+        raise ValueError(f"only must be one of {RANDOMIZED_FACTORS} with randomised dynamics, got {only!r} (dynamics={dynamics!r})")
     if pelvis_mass_scale is not None and not randomize:
-        raise ValueError(f"pelvis_mass_scale needs randomised dynamics, got {pelvis_mass_scale!r} with randomize=False")
-    ranges = DomainRandomizationConfig(
-        pelvis_mass_scale=None if pelvis_mass_scale is None else tuple(pelvis_mass_scale), friction_draw=friction_draw
-    )
+        raise ValueError(f"pelvis_mass_scale needs randomised dynamics, got {pelvis_mass_scale!r} with dynamics={dynamics!r}")
+    ranges = ranges or DomainRandomizationConfig()
+    if pelvis_mass_scale is not None:
+        ranges = dataclasses.replace(ranges, pelvis_mass_scale=tuple(pelvis_mass_scale))
     if only is not None:
         nominal = {f"{factor}_scale": (1.0, 1.0) for factor in RANDOMIZED_FACTORS if factor != only}
         ranges = dataclasses.replace(ranges, **nominal)
     sim = experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges)
-    if not randomize:
-        dynamics = "nominal"
-    elif only is not None:
-        dynamics = f"{only} only"
-    else:
-        dynamics = "reference" if friction_draw == "per_geom" else "randomized"
+    label = dynamics if only is None else f"{only} only"
     start = time.perf_counter()
     rows = []
     for difficulty in difficulties:
@@ -175,8 +171,8 @@ def terrain_sweep(
         "seed": seed,
         "tilt_rad": tilt_rad,
         "pd_target_margin_rad": policy.pd_target_margin_rad,
-        "dynamics": dynamics,
-        "friction_draw": friction_draw if randomize else None,
+        "dynamics": label,
+        "friction_draw": ranges.friction_draw if randomize else None,
         "pelvis_mass_scale": None if pelvis_mass_scale is None else list(pelvis_mass_scale),
         "wall_s": round(time.perf_counter() - start, 1),
         "rows": rows,
