@@ -58,8 +58,8 @@ def main() -> None:
     if args.pd_target_margin_rad is not None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = terrain_sweep(
-        policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad, args.dynamics, args.only,
-        args.pelvis_mass_scale,
+        policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad,
+        dynamics=args.dynamics, only=args.only, pelvis_mass_scale=args.pelvis_mass_scale,
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

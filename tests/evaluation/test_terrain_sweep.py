@@ -129,7 +129,7 @@ def test_one_factor_alone_is_drawn_and_the_others_stay_nominal():
         terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, dynamics="nominal", only="mass")
     # one factor alone under the reference code's draws keeps its per-geom friction
     reference_friction = terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, dynamics="reference", only="friction")
-    assert reference_friction["dynamics"] == "friction only" and reference_friction["friction_draw"] == "per_geom"
+    assert reference_friction["dynamics"] == "friction only, reference" and reference_friction["friction_draw"] == "per_geom"
 
 
 def test_success_by_factor_splits_the_episodes_into_equal_count_groups_of_each_varied_factor():

@@ -140,7 +140,8 @@ def terrain_sweep(
         nominal = {f"{factor}_scale": (1.0, 1.0) for factor in RANDOMIZED_FACTORS if factor != only}
         ranges = dataclasses.replace(ranges, **nominal)
     sim = experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges)
-    label = dynamics if only is None else f"{only} only"
+    # a factor drawn alone says so; under the reference code's draws it keeps that name too
+    label = dynamics if only is None else f"{only} only" + ("" if dynamics == "randomized" else f", {dynamics}")
     start = time.perf_counter()
     rows = []
     for difficulty in difficulties:
