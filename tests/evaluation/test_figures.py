@@ -47,3 +47,28 @@ def test_denoise_bars_of_several_students_stand_side_by_side(tmp_path, monkeypat
     heights = sorted(round(bar.get_height(), 6) for bar in bars)
     assert heights == sorted([0.03, 0.06, 0.09, 0.02, 0.04, 0.06])
     figures._plt().close("all")
+
+
+def test_the_terrain_legend_sits_right_of_the_panels_and_the_labels_read_as_words(tmp_path, monkeypatch):
+    captured = {}
+
+    def keep(fig, out_dir, stem):
+        captured[stem] = fig
+        return []
+
+    monkeypatch.setattr(figures, "_save", keep)
+    rows = [
+        {"policy": policy, "condition": terrain, "success_rate": 0.9, "success_sem": 0.03, "mean_speed": 0.8, "speed_sem": 0.01,
+         "mean_abs_torque": 21.0, "torque_sem": 0.3}
+        for policy in ("teacher 34M", "teacher 38M", "student 34M", "student 38M", "baseline 34M", "baseline 38M")
+        for terrain in ("hills", "quantized_hills")
+    ]
+    figures.plot_experiment({"experiment": "terrain", "results": rows}, tmp_path)
+    fig = captured["terrain"]
+    fig.canvas.draw()
+    first, last = fig.axes[0], fig.axes[-1]
+    assert first.get_legend() is None and last.get_legend() is not None
+    legend_box = last.get_legend().get_window_extent()
+    assert legend_box.x0 > last.get_window_extent().x1  # outside the panel, so it hides no bar
+    assert [label.get_text() for label in first.get_xticklabels()] == ["hills", "quantized hills"]
+    figures._plt().close("all")

@@ -24,6 +24,11 @@ def _save(fig, out_dir: Path, stem: str) -> list[Path]:
     return paths
 
 
+def _legend_outside(ax, entries: int) -> None:
+    # right of the last panel: with many policies (a progress report) a legend inside hides data
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8 if entries > 4 else None)
+
+
 def _by_policy(rows: list[dict]) -> dict[str, list[dict]]:
     out: dict[str, list[dict]] = {}
     for row in rows:
@@ -73,8 +78,9 @@ def plot_experiment(result: dict, out_dir: Path) -> list[Path]:
                 ax.bar(x, [lookup[c][key] for c in conditions], width, yerr=[lookup[c][sem] for c in conditions], label=policy, capsize=2, color=colours[policy])
                 ax.set_ylabel(label)
         for ax in axes:
-            ax.set_xticks(np.arange(len(conditions)) + 0.4 - width / 2, conditions, rotation=30)
-        axes[0].legend()
+            # anchored at the label's end, so long names (quantized hills) do not run into the next
+            ax.set_xticks(np.arange(len(conditions)) + 0.4 - width / 2, [c.replace("_", " ") for c in conditions], rotation=30, ha="right", rotation_mode="anchor")
+        _legend_outside(axes[-1], len(groups))
         fig.suptitle("Success rate, speed and torque over the training terrains at full difficulty (error bars: SEM)")
         return _save(fig, out_dir, "terrain")
     if name in ("step", "trench", "stair_descent"):
@@ -86,7 +92,7 @@ def plot_experiment(result: dict, out_dir: Path) -> list[Path]:
             axes[1].errorbar(x, [r["pass_rate"] for r in policy_rows], yerr=[r["pass_sem"] for r in policy_rows], marker="o", capsize=2, label=policy, color=colours[policy])
         axes[0].set(title="success (no fall, the paper's metric)", xlabel=label, ylabel="rate", ylim=(-0.05, 1.05))
         axes[1].set(title="pass (no fall and beyond the far edge)", xlabel=label)
-        axes[0].legend()
+        _legend_outside(axes[-1], len(groups))
         return _save(fig, out_dir, name)
     if name == "command":
         fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
