@@ -1,8 +1,22 @@
 """Figure colours and layout (figures are inspected through matplotlib, not by pixels)."""
 
 import numpy as np
+import pytest
 
 from perceptive_biped.evaluation import figures
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """Figures by file stem, kept open instead of saved."""
+    figs = {}
+
+    def keep(fig, out_dir, stem):
+        figs[stem] = fig
+        return []
+
+    monkeypatch.setattr(figures, "_save", keep)
+    return figs
 
 
 def test_untagged_policies_keep_the_default_colour_cycle():
@@ -22,14 +36,7 @@ def test_stages_of_one_policy_share_a_hue_and_darken():
     assert np.argmax(colours["teacher 2.44M"][:3]) != np.argmax(colours["student 2.44M"][:3])
 
 
-def test_denoise_bars_of_several_students_stand_side_by_side(tmp_path, monkeypatch):
-    captured = {}
-
-    def keep(fig, out_dir, stem):
-        captured[stem] = fig
-        return []
-
-    monkeypatch.setattr(figures, "_save", keep)
+def test_denoise_bars_of_several_students_stand_side_by_side(tmp_path, captured):
     trace = {"noisy": [0.0, 0.1], "clean": [0.0, 0.0], "reconstruction": [0.0, 0.05]}
     result = {
         "experiment": "denoise",
@@ -49,14 +56,7 @@ def test_denoise_bars_of_several_students_stand_side_by_side(tmp_path, monkeypat
     figures._plt().close("all")
 
 
-def test_the_terrain_legend_sits_right_of_the_panels_and_the_labels_read_as_words(tmp_path, monkeypatch):
-    captured = {}
-
-    def keep(fig, out_dir, stem):
-        captured[stem] = fig
-        return []
-
-    monkeypatch.setattr(figures, "_save", keep)
+def test_the_terrain_legend_sits_right_of_the_panels_and_the_labels_read_as_words(tmp_path, captured):
     rows = [
         {"policy": policy, "condition": terrain, "success_rate": 0.9, "success_sem": 0.03, "mean_speed": 0.8, "speed_sem": 0.01,
          "mean_abs_torque": 21.0, "torque_sem": 0.3}
