@@ -1,8 +1,8 @@
 """How much friction a policy's gait asks of the terrain.
 
 Each foot–terrain contact can only carry a tangential force up to μ times its normal force
-(MuJoCo's friction cone, μ the larger slide coefficient of the two geoms). Walking the robot on
-the nominal robot (μ = 1 at every foot–terrain contact) and reading, once per policy step, each
+(MuJoCo's friction cone, μ the larger slide coefficient of the two geoms). Walking the nominal
+robot (μ = 1 at every foot–terrain contact) and reading, once per policy step, each
 contact's force from MuJoCo (``mj_contactForce``: normal, then two tangential components in the
 contact frame) gives the friction the gait uses: the share of stance contacts whose
 |F_tangential| / F_normal exceeds a lower μ is the share that would slide if every coefficient
