@@ -30,6 +30,18 @@ def test_every_env_runs_exactly_one_episode_and_metrics_are_masked_after_it():
     assert np.all(results.mean_abs_torque > 0)
 
 
+def test_on_step_sees_each_env_for_exactly_the_steps_before_its_fall():
+    env = CassieEnv(evaluation_env_config(6, 0, ("proprioception",), randomize=True), auto_reset=False)
+    seen = np.zeros(6, dtype=int)
+
+    def count(env, standing):
+        seen[standing] += 1
+
+    results = run_episodes(StandStill(), env, on_step=count)
+    # an env that fell is not passed on its last step; one that stood is passed on all 300
+    np.testing.assert_array_equal(seen, results.length_steps - (~results.success))
+
+
 def test_randomised_evaluation_episodes_differ_and_are_seeded():
     def lengths(seed):
         env = CassieEnv(evaluation_env_config(4, seed, ("proprioception",), randomize=True), auto_reset=False)

@@ -20,8 +20,10 @@ import mujoco
 import numpy as np
 
 from perceptive_biped.evaluation import experiments
+from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
-from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
+from perceptive_biped.evaluation.terrain_sweep import seeded_layouts
+from perceptive_biped.terrain.generators import TERRAIN_TYPES
 
 DEFAULT_FRICTION_LEVELS = (0.5, 0.6, 0.7, 0.8, 0.9)
 """Friction coefficients μ against which :func:`friction_demand` counts the stance contacts that
@@ -91,28 +93,17 @@ def friction_demand(
     randomize, ranges = experiments.randomization_for(dynamics)
     start = time.perf_counter()
     env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges))
-    field = env.config.model.height_field
-    heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
-    env.set_terrain(np.arange(episodes), heights)
-    obs = env.reset()
-    policy.to(env.device)
-    policy.reset(episodes)
-    alive = np.ones(episodes, dtype=bool)
-    fell = np.zeros(episodes, dtype=bool)
     normals, ratios = [], []
-    for _ in range(env.max_episode_length):
-        obs, _, dones, extras = env.step(policy.act(obs))
-        terminated = extras["terminated"].cpu().numpy()
-        fell |= alive & terminated
-        alive &= ~terminated
-        for env_id in np.flatnonzero(alive):
+
+    def read_stance(env, standing: np.ndarray) -> None:
+        for env_id in standing:
             contacts = foot_contact_forces(env, int(env_id))
             stance = contacts["normal_n"] >= min_normal_n
             normals.append(contacts["normal_n"][stance])
             ratios.append(contacts["tangential_n"][stance] / contacts["normal_n"][stance])
-        alive &= ~dones.cpu().numpy()
-        if not alive.any():
-            break
+
+    layouts = seeded_layouts(terrain, env.config.model.height_field, difficulty, episodes, seed)
+    results = run_episodes(policy, env, layouts, on_step=read_stance)
     normal = np.concatenate(normals) if normals else np.zeros(0)
     ratio = np.concatenate(ratios) if ratios else np.zeros(0)
     samples = int(ratio.size)
@@ -128,6 +119,6 @@ def friction_demand(
         "ratio_percentiles": {str(q): float(np.percentile(ratio, q)) for q in (50, 90, 99)} if samples else None,
         "force_weighted_mean_ratio": float((ratio * normal).sum() / normal.sum()) if samples else None,
         "share_above": {f"{mu:g}": float((ratio > mu).mean()) if samples else None for mu in friction_levels},
-        "success_rate": float(1.0 - fell.mean()),
+        "success_rate": float(results.success.mean()),
         "wall_s": round(time.perf_counter() - start, 1),
     }

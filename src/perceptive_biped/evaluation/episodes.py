@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -129,6 +130,7 @@ def run_episodes(
     command_profile: np.ndarray | None = None,
     record: bool = False,
     along: tuple[float, float, float] | None = None,
+    on_step: Callable[[CassieEnv, np.ndarray], None] | None = None,
 ) -> EpisodeResults:
     """Run one episode in every env of ``env`` with ``policy`` (an :class:`EvalPolicy`).
 
@@ -141,7 +143,9 @@ def run_episodes(
     the feet's xy positions relative to the pelvis in the heading frame ``foot_offset_m`` (T, N, 2
     feet, 2: forward, left) [m]. ``along`` (a, b, w) makes
     ``mean_speed`` the mean of a·v_x + b·v_y [m/s] + w·ω_z [rad/s], world-frame v_x, v_y and the
-    pelvis yaw rate ω_z (default (1, 0, 0): forward velocity v_x).
+    pelvis yaw rate ω_z (default (1, 0, 0): forward velocity v_x). ``on_step(env, standing)`` is
+    called after every step with the ids of the envs whose episode has not ended in a fall, to
+    read what the summary does not keep (contact forces, say).
     """
     n = env.num_envs
     if heights_m is not None:
@@ -193,6 +197,8 @@ def run_episodes(
         clipped_steps += (((env.targets < env.target_low) | (env.targets > env.target_high)) & alive[:, None]).float()
         steps += alive.float()
         failed |= alive & extras["terminated"]
+        if on_step is not None:
+            on_step(env, torch.nonzero(alive & ~extras["terminated"]).flatten().cpu().numpy())
         alive &= ~dones
         if not alive.any() and not record:
             break

@@ -96,6 +96,12 @@ def success_by_factor(success: np.ndarray, factors: np.ndarray, bins: int = 3, r
     return out
 
 
+def seeded_layouts(terrain: str, field, difficulty: float, episodes: int, seed: int) -> np.ndarray:
+    """(episodes, rows, cols) height fields [m] of ``terrain`` at curriculum ``difficulty``;
+    episode i draws from ``default_rng([seed, i])``, so every difficulty scales the same layouts."""
+    return np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
+
+
 def terrain_sweep(
     policy: EvalPolicy,
     terrain: str,
@@ -148,8 +154,7 @@ def terrain_sweep(
         # a fresh env per row: every row draws the same randomisation and recurrent start
         env = experiments._env_for(policy, episodes, seed, sim=sim)
         field = env.config.model.height_field
-        heights = np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
-        results = run_episodes(policy, env, heights, record=True)
+        results = run_episodes(policy, env, seeded_layouts(terrain, field, difficulty, episodes, seed), record=True)
         summary = results.summary()
         modes = failure_modes(results.trace, ~results.success, tilt_rad)
         rows.append(
