@@ -8,7 +8,7 @@ from perceptive_biped.evaluation import figures
 
 @pytest.fixture
 def captured(monkeypatch):
-    """Figures by file stem, kept open instead of saved."""
+    """Figures by file stem, kept open instead of saved; closed after the test, passed or not."""
     figs = {}
 
     def keep(fig, out_dir, stem):
@@ -16,7 +16,8 @@ def captured(monkeypatch):
         return []
 
     monkeypatch.setattr(figures, "_save", keep)
-    return figs
+    yield figs
+    figures._plt().close("all")
 
 
 def test_untagged_policies_keep_the_default_colour_cycle():
@@ -53,7 +54,6 @@ def test_denoise_bars_of_several_students_stand_side_by_side(tmp_path, captured)
     assert len(set(lefts)) == 6  # no bar hides another
     heights = sorted(round(bar.get_height(), 6) for bar in bars)
     assert heights == sorted([0.03, 0.06, 0.09, 0.02, 0.04, 0.06])
-    figures._plt().close("all")
 
 
 def test_the_terrain_legend_sits_right_of_the_panels_and_the_labels_read_as_words(tmp_path, captured):
@@ -71,4 +71,3 @@ def test_the_terrain_legend_sits_right_of_the_panels_and_the_labels_read_as_word
     legend_box = last.get_legend().get_window_extent()
     assert legend_box.x0 > last.get_window_extent().x1  # outside the panel, so it hides no bar
     assert [label.get_text() for label in first.get_xticklabels()] == ["hills", "quantized hills"]
-    figures._plt().close("all")

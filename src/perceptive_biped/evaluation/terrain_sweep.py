@@ -27,6 +27,7 @@ from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
 from perceptive_biped.robot import MOTOR_NAMES
+from perceptive_biped.robot.cassie import HeightFieldConfig
 from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
 
 RANDOMIZED_FACTORS = ("damping", "mass", "friction")
@@ -96,7 +97,7 @@ def success_by_factor(success: np.ndarray, factors: np.ndarray, bins: int = 3, r
     return out
 
 
-def seeded_layouts(terrain: str, field, difficulty: float, episodes: int, seed: int) -> np.ndarray:
+def seeded_layouts(terrain: str, field: HeightFieldConfig, difficulty: float, episodes: int, seed: int) -> np.ndarray:
     """(episodes, rows, cols) height fields [m] of ``terrain`` at curriculum ``difficulty``;
     episode i draws from ``default_rng([seed, i])``, so every difficulty scales the same layouts."""
     return np.stack([generate_terrain(terrain, np.random.default_rng([seed, i]), field, float(difficulty)) for i in range(episodes)])
