@@ -27,8 +27,8 @@ def tiny_teacher(tmp_path):
     from perceptive_biped.training.config import preset
     from perceptive_biped.training.trainer import Trainer
 
-    def make(policy: str = "teacher", name: str = "teacher", pd_target_margin_rad: float = 0.0):
-        config = preset("default", policy)
+    def make(policy: str = "teacher", name: str = "teacher", pd_target_margin_rad: float = 0.0, actor_privileged: tuple[str, ...] = ()):
+        config = dataclasses.replace(preset("default", policy), actor_privileged=actor_privileged)
         model = dataclasses.replace(config.env.model, pd_target_margin_rad=pd_target_margin_rad)
         config = dataclasses.replace(
             config,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from perceptive_biped.env import GROUP_DIMS, PROPRIOCEPTION_DIM, CassieEnv, EnvConfig
+from perceptive_biped.env import GROUP_DIMS, OBSERVATION_GROUPS, PRIVILEGED_LAYOUT, PROPRIOCEPTION_DIM, CassieEnv, EnvConfig
 from perceptive_biped.env import gait
 from perceptive_biped.env.config import CommandConfig, RewardConfig
 from perceptive_biped.robot import ACTION_SCALE_RAD, MEASURED_JOINT_NAMES, MOTOR_NAMES, NEUTRAL_TARGETS_RAD
@@ -65,9 +65,15 @@ def test_heading_frame_orientation_removes_yaw():
 
 
 def test_observation_groups_have_their_sizes_and_unrequested_groups_are_absent():
-    env = small_env(observation_groups=("proprioception", "heights", "noisy_heights", "privileged"))
+    env = small_env(observation_groups=OBSERVATION_GROUPS)
     obs = env.get_observations()
     assert {k: v.shape[1] for k, v in obs.items()} == GROUP_DIMS
+    # the friction group is the privileged friction factor, which the randomisation drew
+    names = [name for name, _, _ in PRIVILEGED_LAYOUT]
+    friction_column = sum(size for _, size, _ in PRIVILEGED_LAYOUT[: names.index("friction_factor")])
+    assert torch.equal(obs["friction"][:, 0], obs["privileged"][:, friction_column])
+    assert torch.equal(obs["friction"][:, 0], env.randomization_factors[:, 0])
+    assert len(set(obs["friction"][:, 0].tolist())) > 1  # drawn per env
     lean = small_env(observation_groups=("proprioception",))
     assert list(lean.get_observations().keys()) == ["proprioception"]
 

@@ -269,6 +269,13 @@ def test_a_run_directory_loads_its_latest_checkpoint(tiny_teacher):
         load_eval_policy(checkpoint.parent)  # checkpoints/ itself is neither
 
 
+def test_a_teacher_that_reads_friction_runs_the_experiments_on_the_groups_it_reads(tiny_teacher):
+    policy = load_eval_policy(tiny_teacher(name="friction_teacher", actor_privileged=("friction",)))
+    assert policy.groups == ("proprioception", "friction", "heights")
+    result = run_experiment("step", [policy], episodes=2)
+    assert {row["condition"] for row in result["results"]} and all(0 <= row["success_rate"] <= 1 for row in result["results"])
+
+
 def test_nominal_and_reference_dynamics_run_their_robots_and_do_not_merge_with_randomised_runs(tmp_path):
     from perceptive_biped.cli import EvaluateArgs, ReportArgs, run_evaluate, run_report
     from perceptive_biped.evaluation.experiments import merge_results

@@ -7,7 +7,7 @@ from tensordict import TensorDict
 from perceptive_biped.policies.export import StepPolicy, export_onnx, run_onnx, zero_state
 import pytest
 
-from perceptive_biped.policies.models import FootHeightEncoder, LocomotionRNNModel, blind_state_from_teacher
+from perceptive_biped.policies.models import FootHeightEncoder, LocomotionRNNModel, blind_state_from_teacher, widen_actor_state, widened_input_columns
 
 GAUSSIAN = {"class_name": "GaussianDistribution", "init_std": 1.0, "std_type": "log"}
 
@@ -62,6 +62,47 @@ def test_teacher_folds_into_a_blind_actor_that_acts_identically_on_flat_ground()
     assert not torch.allclose(blind(flat), teacher(flat), atol=1e-3)
     with pytest.raises(ValueError, match="not a teacher actor state"):
         blind_state_from_teacher(blind.state_dict(), flat_dim=44)
+
+
+def test_a_widened_teacher_acts_as_before_whatever_its_new_input_and_learns_from_it():
+    obs = observations(4)
+    obs["friction"] = torch.rand(4, 1) + 0.5
+    dims = {"proprioception": 44, "friction": 1, "heights": 636}
+    old_groups, new_groups = ["proprioception", "heights"], ["proprioception", "friction", "heights"]
+    teacher = LocomotionRNNModel(obs, {"actor": old_groups}, "actor", 10, distribution_cfg=GAUSSIAN)
+    teacher.update_normalization(obs)
+    torch.nn.init.orthogonal_(teacher.mlp[0].weight)  # a unit-gain head, so differences are visible
+    wide = LocomotionRNNModel(obs, {"actor": new_groups}, "actor", 10, distribution_cfg=GAUSSIAN)
+    state = widen_actor_state(teacher.state_dict(), old_groups, new_groups, dims, torch.tensor([0.8]), torch.tensor([0.17]))
+    wide.load_state_dict(state)
+    assert state["rnn.rnn.weight_ih_l0"].shape == (1024, 44 + 1 + 192)
+    assert torch.equal(state["rnn.rnn.weight_ih_l0"][:, 44], torch.zeros(1024))
+    torch.testing.assert_close(state["obs_normalizer._mean"][0, 44], torch.tensor(0.8))
+    torch.testing.assert_close(state["obs_normalizer._var"][0, 44], torch.tensor(0.17**2))
+    assert torch.equal(state["obs_normalizer._mean"][:, :44], teacher.state_dict()["obs_normalizer._mean"])
+    assert torch.equal(state["obs_normalizer.count"], teacher.state_dict()["obs_normalizer.count"])
+    for _ in range(3):  # recurrent steps with any friction: same actions and hidden states
+        obs["proprioception"], obs["friction"] = torch.randn(4, 44), torch.rand(4, 1) * 3
+        torch.testing.assert_close(wide(obs), teacher(obs), rtol=0, atol=1e-6)
+    # the new column is a live input: a weight on it changes the actions
+    with torch.no_grad():
+        wide.rnn.rnn.weight_ih_l0[:, 44] = 1.0
+    assert not torch.allclose(wide(obs), teacher(obs), atol=1e-4)
+
+
+def test_widening_only_adds_flat_groups_in_order():
+    dims = {"proprioception": 44, "friction": 1, "privileged": 26, "heights": 636}
+    columns, flat = widened_input_columns(["proprioception", "heights"], ["proprioception", "friction", "heights"], dims)
+    assert columns == list(range(44)) and flat == 45
+    columns, flat = widened_input_columns(["friction", "heights"], ["proprioception", "friction", "heights"], dims)
+    assert columns == [44] and flat == 45
+    for old, new in (
+        (["proprioception", "heights"], ["proprioception", "friction"]),  # the height group dropped
+        (["proprioception", "friction", "heights"], ["proprioception", "heights"]),  # narrowed
+        (["proprioception", "friction", "heights"], ["friction", "proprioception", "heights"]),  # reordered
+    ):
+        with pytest.raises(ValueError, match="only widen"):
+            widened_input_columns(old, new, dims)
 
 
 def test_recurrent_state_is_reset_for_finished_envs_only():
@@ -120,3 +161,28 @@ def test_onnx_export_matches_pytorch(tmp_path):
     _, wide_path = export_onnx(actor, wide, tmp_path / "wide" / "policy.onnx")
     wide_action = json.loads(wide_path.read_text())["action"]
     np.testing.assert_allclose(wide_action["target_range_rad"], np.asarray(action["joint_range_rad"]) + [-0.5, 0.5])
+
+
+def test_onnx_export_of_a_teacher_that_reads_friction(tmp_path):
+    import json
+
+    from perceptive_biped.training.config import TrainConfig, to_dict
+
+    groups = {"actor": ["proprioception", "friction", "heights"]}
+    frame = observations(1)
+    frame["friction"] = torch.tensor([[0.6]])
+    actor = LocomotionRNNModel(frame, groups, "actor", 10, distribution_cfg=GAUSSIAN).eval()
+    actor.obs_normalizer._mean.normal_()
+    torch.nn.init.orthogonal_(actor.mlp[0].weight)
+    config = {"kind": "teacher", "group_dims": {"proprioception": 44, "friction": 1, "heights": 636}, "iteration": 0, "env_steps": 0}
+    config["train_config"] = to_dict(TrainConfig(actor_privileged=("friction",)))
+    onnx_path, metadata_path = export_onnx(actor, config, tmp_path / "policy.onnx")
+    h, c = zero_state(actor)
+    with torch.no_grad():
+        expected = actor(TensorDict({k: frame[k] for k in groups["actor"]}, batch_size=[1]))
+    got = run_onnx(onnx_path, {**{k: frame[k].numpy() for k in groups["actor"]}, "h_in": h.numpy(), "c_in": c.numpy()})
+    np.testing.assert_allclose(got[0], expected.numpy(), atol=1e-5)
+    metadata = json.loads(metadata_path.read_text())
+    assert metadata["inputs"] == ["proprioception", "friction", "heights", "h_in", "c_in"]
+    assert metadata["observation_layout"]["friction"][0]["name"] == "friction_factor"
+    assert len(metadata["normalization"]["mean"]) == 45

@@ -121,6 +121,24 @@ def test_students_record_the_pd_target_margin_of_the_robot_they_learned_on(tmp_p
     assert saved["pd_target_margin_rad"] == 0.3
 
 
+def test_a_teacher_that_reads_friction_labels_dagger_and_collection_with_its_own_inputs(tmp_path, tiny_teacher):
+    from perceptive_biped.training.distill import DaggerConfig, DaggerTrainer, collect, teacher_inputs
+    from perceptive_biped.training.trainer import load_policy
+
+    teacher = tiny_teacher(name="friction_teacher", actor_privileged=("friction",))
+    actor, _ = load_policy(teacher)
+    config = DaggerConfig(total_steps=40, num_envs=4, tbptt_steps=10)
+    trainer = DaggerTrainer(teacher, tmp_path / "dagger", config, num_threads=1)
+    assert "friction" in trainer.env.config.observation_groups
+    obs = trainer.env.get_observations()
+    assert list(teacher_inputs(actor, obs).keys()) == ["proprioception", "friction", "heights"]
+    # the student adopts the teacher's proprioception statistics, not its friction column
+    torch.testing.assert_close(trainer.student.proprio_mean, actor.obs_normalizer.mean[:44])
+    trainer.train(progress=False)
+    assert (tmp_path / "dagger" / "checkpoints" / "steps_000000040").is_dir()
+    assert collect(teacher, tmp_path / "data", steps=20, num_envs=2, shard_steps=10, num_threads=1, test_fraction=0.0, progress=False) == {"train": 20}
+
+
 def _dagger_weights(run_dir):
     return load_student(run_dir / "checkpoints" / open(run_dir / "checkpoints" / "latest").read().strip())[0].state_dict()
 

@@ -93,6 +93,44 @@ def test_init_from_warm_starts_weights_but_not_counters(tmp_path):
         Trainer(tiny(), tmp_path / "warm", progress=False, resume=True, init_from=source_ckpt)
 
 
+def test_a_fork_that_gives_the_teacher_friction_starts_acting_as_its_source_and_trains(tmp_path):
+    source = Trainer(tiny(), tmp_path / "source", progress=False)
+    saved = source.train(total_steps=2 * source.steps_per_iteration)
+    config = dataclasses.replace(tiny(), actor_privileged=("friction",))
+    assert config.actor_groups == ["proprioception", "friction", "heights"]
+    fork = Trainer(config, tmp_path / "fork", progress=False, fork_from=saved)
+    assert fork.iteration == 2 and fork.env_steps == source.env_steps
+    old, new = source.alg.actor.state_dict(), fork.alg.actor.state_dict()
+    assert torch.equal(new["rnn.rnn.weight_ih_l0"][:, :44], old["rnn.rnn.weight_ih_l0"][:, :44])
+    assert torch.equal(new["rnn.rnn.weight_ih_l0"][:, 44], torch.zeros(1024))
+    assert torch.equal(new["rnn.rnn.weight_ih_l0"][:, 45:], old["rnn.rnn.weight_ih_l0"][:, 44:])
+    first = fork.save("widened", mark_latest=False)
+    widened, widened_config = load_policy(first)
+    original, _ = load_policy(saved)
+    assert widened_config["obs_groups"]["actor"] == config.actor_groups and widened_config["group_dims"]["friction"] == 1
+    obs = fork.env.env.get_observations()
+    assert obs["friction"].std() > 0  # the randomised friction reaches the actor
+    with torch.inference_mode():
+        torch.testing.assert_close(widened(obs), original(obs), rtol=0, atol=1e-6)
+    # the padded optimizer state fits: PPO updates run, give the friction input weight, and resume exactly
+    after = fork.train(total_steps=fork.env_steps + fork.steps_per_iteration)
+    assert fork.alg.actor.state_dict()["rnn.rnn.weight_ih_l0"][:, 44].abs().sum() > 0
+    resumed = Trainer(tiny(), tmp_path / "fork", progress=False, resume=True)
+    assert resumed.config.actor_privileged == ("friction",) and resumed.iteration == 3
+    for name, value in fork.alg.actor.state_dict().items():
+        assert torch.equal(resumed.alg.actor.state_dict()[name], value), name
+    assert after.name == "iter_000003"
+    # a warm start widens too; the other way round (dropping an input) is refused
+    warm = Trainer(config, tmp_path / "warm", progress=False, init_from=saved)
+    assert warm.alg.actor.state_dict()["rnn.rnn.weight_ih_l0"].shape == (1024, 237)
+    with pytest.raises(ckpt.CheckpointError, match="only widen"):
+        Trainer(tiny(), tmp_path / "narrow", progress=False, init_from=after)
+    with pytest.raises(ValueError, match="actor stays blind"):
+        dataclasses.replace(tiny("baseline"), actor_privileged=("friction",))
+    with pytest.raises(ValueError, match="must be distinct groups"):
+        dataclasses.replace(tiny(), actor_privileged=("pelvis_mass",))
+
+
 @pytest.mark.parametrize("policy, critic", [("teacher", "asymmetric"), ("baseline", "recurrent")])
 def test_checkpoint_round_trip_and_resume_continue_counters_and_state(tmp_path, policy, critic):
     trainer = Trainer(tiny(policy, critic), tmp_path, progress=False)

@@ -12,7 +12,8 @@ envs being reset (to write their randomised parameters).
 Observation groups (DESIGN.md §1): ``proprioception`` (44), ``heights`` (2×318 flattened,
 left foot first: terrain height minus pelvis height, sampled around each foot body origin and
 rotated by pelvis yaw), ``noisy_heights``
-(2×318; zeros until then) and ``privileged`` (:data:`PRIVILEGED_LAYOUT`). Only the groups in
+(2×318; zeros until then), ``privileged`` (:data:`PRIVILEGED_LAYOUT`) and ``friction``
+(:data:`FRICTION_LAYOUT`, the privileged friction factor alone, for a teacher actor). Only the groups in
 ``EnvConfig.observation_groups`` are computed.
 
 Terrain: every env's field is flat until :meth:`CassieEnv.set_terrain` writes one (the terrain
@@ -76,11 +77,15 @@ PRIVILEGED_LAYOUT = (
 RANDOMIZATION_FACTOR_NAMES = tuple(name for name, _, _ in RANDOMIZATION_FACTOR_LAYOUT)
 """Columns of ``CassieEnv.randomization_factors`` (N, 4), the last four privileged blocks."""
 PRIVILEGED_DIM = sum(size for _, size, _ in PRIVILEGED_LAYOUT)
+FRICTION_LAYOUT = RANDOMIZATION_FACTOR_LAYOUT[:1]
+"""The ``friction`` group: the privileged friction factor alone, the one a teacher actor may read
+(no height sample says how slippery a slope is)."""
 GROUP_DIMS = {
     "proprioception": PROPRIOCEPTION_DIM,
     "heights": HEIGHTS_DIM,
     "noisy_heights": HEIGHTS_DIM,
     "privileged": PRIVILEGED_DIM,
+    "friction": sum(size for _, size, _ in FRICTION_LAYOUT),
 }
 
 
@@ -535,3 +540,6 @@ class CassieEnv:
             ),
             dim=-1,
         )
+
+    def _observe_friction(self) -> torch.Tensor:
+        return self.randomization_factors[:, :1].clone()

@@ -14,8 +14,9 @@ from perceptive_biped.robot.cassie import CassieModelConfig
 from perceptive_biped.sensing.noise import HeightNoiseConfig
 from perceptive_biped.terrain.curriculum import TerrainConfig
 
-OBSERVATION_GROUPS = ("proprioception", "heights", "noisy_heights", "privileged")
-"""Observation groups, named the same in rsl_rl TensorDicts and gymnasium Dicts."""
+OBSERVATION_GROUPS = ("proprioception", "heights", "noisy_heights", "privileged", "friction")
+"""Observation groups, named the same in rsl_rl TensorDicts and gymnasium Dicts. ``friction`` is
+the one privileged factor a teacher actor may read (``TrainConfig.actor_privileged``)."""
 
 
 def _check_range(owner: str, name: str, value: float, low: float, high: float) -> None:

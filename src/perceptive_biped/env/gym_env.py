@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from perceptive_biped.env.cassie_env import NUM_ACTIONS, PRIVILEGED_DIM, PROPRIOCEPTION_DIM, CassieEnv
+from perceptive_biped.env.cassie_env import GROUP_DIMS, NUM_ACTIONS, PRIVILEGED_DIM, PROPRIOCEPTION_DIM, CassieEnv
 from perceptive_biped.env.config import OBSERVATION_GROUPS, EnvConfig
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
 
@@ -46,6 +46,7 @@ class PerceptiveCassieEnv(gym.Env):
                 "heights": box((2, HEIGHT_POINTS_PER_FOOT)),
                 "noisy_heights": box((2, HEIGHT_POINTS_PER_FOOT)),
                 "privileged": box((PRIVILEGED_DIM,)),
+                "friction": box((GROUP_DIMS["friction"],)),
             }
         )
         self.action_space = gym.spaces.Box(-ACTION_BOUND, ACTION_BOUND, shape=(NUM_ACTIONS,), dtype=np.float32)

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from perceptive_biped.env.cassie_env import PRIVILEGED_LAYOUT, PROPRIOCEPTION_LAYOUT
+from perceptive_biped.env.cassie_env import FRICTION_LAYOUT, PRIVILEGED_LAYOUT, PROPRIOCEPTION_LAYOUT
 from perceptive_biped.policies.models import HEIGHT_OFFSET_M, LocomotionRNNModel
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, MOTOR_NAMES, NEUTRAL_TARGETS_RAD, CassieModel, CassieModelConfig
 from perceptive_biped.sensing.pattern import RING_POINTS, RING_RADII_M
@@ -114,6 +114,7 @@ def deployment_metadata(actor: LocomotionRNNModel, config: dict, input_names: li
     layouts = {
         "proprioception": [{"name": n, "size": s, "meaning": m} for n, s, m in PROPRIOCEPTION_LAYOUT],
         "privileged": [{"name": n, "size": s, "meaning": m} for n, s, m in PRIVILEGED_LAYOUT],
+        "friction": [{"name": n, "size": s, "meaning": m} for n, s, m in FRICTION_LAYOUT],
         "heights": {
             "meaning": "terrain height minus pelvis height [m], left foot's 318 points then the right's",
             "ring_radii_m": list(RING_RADII_M),

@@ -174,3 +174,68 @@ def blind_state_from_teacher(teacher_state: dict[str, torch.Tensor], flat_dim: i
     state["rnn.rnn.weight_ih_l0"] = weight_ih[:, :flat_dim].clone()
     state["rnn.rnn.bias_ih_l0"] = teacher_state["rnn.rnn.bias_ih_l0"] + weight_ih[:, flat_dim:] @ latent
     return state
+
+
+def widened_input_columns(old_groups: list[str], new_groups: list[str], group_dims: dict[str, int]) -> tuple[list[int], int]:
+    """Where each RNN input column of an actor on ``old_groups`` lands in one on ``new_groups``.
+
+    ``new_groups`` must be ``old_groups`` with flat groups added (same height group, old order
+    kept). The RNN input is the flat groups in order, then the foot latents (unchanged in width).
+    Returns the new column index of every old column (flat ones, then latents) and the width of
+    the new flat input. Raises ValueError naming both lists otherwise.
+    """
+    old_flat = [g for g in old_groups if g not in HEIGHT_GROUPS]
+    new_flat = [g for g in new_groups if g not in HEIGHT_GROUPS]
+    old_heights = [g for g in old_groups if g in HEIGHT_GROUPS]
+    positions = [new_flat.index(g) if g in new_flat else -1 for g in old_flat]
+    if old_heights != [g for g in new_groups if g in HEIGHT_GROUPS] or -1 in positions or positions != sorted(positions):
+        raise ValueError(
+            f"can only widen an actor by adding flat observation groups: {old_groups} -> {new_groups} "
+            "(same height group, the old groups in their old order)"
+        )
+    starts, offset = {}, 0
+    for group in new_flat:
+        starts[group], offset = offset, offset + group_dims[group]
+    columns = [starts[g] + k for g in old_flat for k in range(group_dims[g])]
+    return columns, offset
+
+
+def widen_actor_state(
+    state: dict[str, torch.Tensor],
+    old_groups: list[str],
+    new_groups: list[str],
+    group_dims: dict[str, int],
+    added_mean: torch.Tensor,
+    added_std: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """An actor state on ``old_groups`` widened to ``new_groups`` (:func:`widened_input_columns`).
+
+    The new inputs get zero weights in the first LSTM layer, so the widened actor acts exactly as
+    the old one until training gives them weight; their normaliser statistics start at
+    ``added_mean`` and ``added_std`` (one value per added column, in the added groups' order, in
+    the inputs' units), the old statistics and their count are kept.
+    """
+    columns, new_flat_dim = widened_input_columns(old_groups, new_groups, group_dims)
+    weight_ih = state["rnn.rnn.weight_ih_l0"]
+    old_flat_dim = len(columns)
+    latent_dim = weight_ih.shape[1] - old_flat_dim
+    every_column = columns + [new_flat_dim + k for k in range(latent_dim)]
+    out = {k: v.clone() for k, v in state.items()}
+    out["rnn.rnn.weight_ih_l0"] = widen_columns(weight_ih, every_column, new_flat_dim + latent_dim)
+    added = [k for k in range(new_flat_dim) if k not in set(columns)]
+    if len(added_mean) != len(added) or len(added_std) != len(added):
+        raise ValueError(f"need a mean and a std for each of the {len(added)} added input columns, got {len(added_mean)} and {len(added_std)}")
+    if "obs_normalizer._mean" in state:
+        for name, fill in (("_mean", added_mean), ("_var", added_std.square()), ("_std", added_std)):
+            key = f"obs_normalizer.{name}"
+            widened = widen_columns(state[key], columns, new_flat_dim)
+            widened[:, added] = fill.to(widened.dtype)
+            out[key] = widened
+    return out
+
+
+def widen_columns(matrix: torch.Tensor, columns: list[int], width: int) -> torch.Tensor:
+    """A copy of 2-D ``matrix`` with its columns moved to ``columns`` of a zero matrix ``width`` wide."""
+    out = torch.zeros(matrix.shape[0], width, dtype=matrix.dtype, device=matrix.device)
+    out[:, columns] = matrix
+    return out

@@ -36,6 +36,8 @@ from perceptive_biped.terrain.curriculum import TerrainConfig
 
 POLICY_KINDS = ("teacher", "baseline")
 CRITIC_KINDS = ("recurrent", "asymmetric")
+ACTOR_PRIVILEGED_GROUPS = ("friction",)
+"""Privileged groups a teacher actor may read beside proprioception and heights (``actor_privileged``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +129,11 @@ class TrainConfig:
 
     Attributes:
         policy: ``teacher`` (proprioception + heights) or ``baseline`` (proprioception only).
+        actor_privileged: privileged groups a teacher actor also reads, from
+            ``ACTOR_PRIVILEGED_GROUPS`` (``("friction",)``: the foot–terrain friction factor). The
+            student never sees them and must infer them from what it does see; a baseline stays
+            blind. ``--fork-from`` a teacher without them widens its actor with zero weights, so
+            the fork starts acting exactly as its source.
         critic: ``recurrent`` (the paper's 2 × 256 LSTM on the actor's inputs) or ``asymmetric``
             (MLP on proprioception, privileged and heights).
         checkpoint_minutes: wall-clock interval between checkpoints.
@@ -148,6 +155,7 @@ class TrainConfig:
 
     preset: str = "default"
     policy: str = "teacher"
+    actor_privileged: tuple[str, ...] = ()
     critic: str = "asymmetric"
     env: EnvConfig = dataclasses.field(default_factory=lambda: EnvConfig(model=CassieModelConfig(sim_hz=1000.0)))
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
@@ -166,6 +174,11 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.policy not in POLICY_KINDS:
             raise ValueError(f"TrainConfig.policy must be one of {POLICY_KINDS}, got {self.policy!r}")
+        unknown = [g for g in self.actor_privileged if g not in ACTOR_PRIVILEGED_GROUPS]
+        if unknown or len(set(self.actor_privileged)) != len(self.actor_privileged):
+            raise ValueError(f"TrainConfig.actor_privileged: {list(self.actor_privileged)} must be distinct groups from {ACTOR_PRIVILEGED_GROUPS}")
+        if self.actor_privileged and self.policy != "teacher":
+            raise ValueError(f"TrainConfig.actor_privileged={list(self.actor_privileged)} is for a teacher; a {self.policy!r} actor stays blind")
         if self.critic not in CRITIC_KINDS:
             raise ValueError(f"TrainConfig.critic must be one of {CRITIC_KINDS}, got {self.critic!r}")
         if not self.checkpoint_minutes > 0:
@@ -186,7 +199,7 @@ class TrainConfig:
     @property
     def actor_groups(self) -> list[str]:
         """Observation groups the actor reads."""
-        return ["proprioception", "heights"] if self.policy == "teacher" else ["proprioception"]
+        return ["proprioception", *self.actor_privileged, "heights"] if self.policy == "teacher" else ["proprioception"]
 
     @property
     def critic_groups(self) -> list[str]:

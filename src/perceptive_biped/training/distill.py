@@ -23,8 +23,9 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from perceptive_biped.env.cassie_env import CassieEnv
+from perceptive_biped.env.cassie_env import PROPRIOCEPTION_DIM, CassieEnv
 from perceptive_biped.env.config import EnvConfig
+from perceptive_biped.policies.models import LocomotionRNNModel
 from perceptive_biped.policies.student import StudentPolicy, StudentState, distillation_loss
 from perceptive_biped.terrain.curriculum import TerrainConfig
 from perceptive_biped.training import checkpoint as ckpt
@@ -45,6 +46,22 @@ def student_terrains(gaps_weight: float = 0.0) -> TerrainConfig:
 STUDENT_TERRAINS = student_terrains()
 
 
+def teacher_inputs(actor: LocomotionRNNModel, obs: TensorDict) -> TensorDict:
+    """The groups of ``obs`` the teacher ``actor`` reads (proprioception, heights and any privileged group)."""
+    groups = [*actor.flat_groups, *([actor.height_group] if actor.height_group else [])]
+    return TensorDict({g: obs[g] for g in groups}, batch_size=obs.batch_size)
+
+
+def teacher_proprio_stats(actor: LocomotionRNNModel) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """Mean and std of the teacher's proprioception normaliser (its first flat group, in the
+    observations' units), which the student adopts; None when the teacher does not normalise."""
+    if not hasattr(actor.obs_normalizer, "_mean"):
+        return None
+    if actor.flat_groups[0] != "proprioception":
+        raise ValueError(f"a teacher's first flat group must be proprioception, got {actor.flat_groups}")
+    return actor.obs_normalizer.mean[:PROPRIOCEPTION_DIM], actor.obs_normalizer.std[:PROPRIOCEPTION_DIM]
+
+
 def collection_env_config(
     teacher_config: dict,
     num_envs: int,
@@ -55,8 +72,10 @@ def collection_env_config(
     terrain: TerrainConfig = STUDENT_TERRAINS,
 ) -> EnvConfig:
     """The teacher's env with the student terrain mix ``terrain`` (:func:`student_terrains`),
-    noise and all three height groups, on ``sim_backend`` physics with the env on ``device``."""
+    noise, all three height groups and any privileged group the teacher's actor reads, on
+    ``sim_backend`` physics with the env on ``device``."""
     train = from_dict(TrainConfig, teacher_config["train_config"])
+    groups = ("proprioception", "heights", "noisy_heights", *teacher_config["obs_groups"]["actor"])
     return dataclasses.replace(
         train.env,
         num_envs=num_envs,
@@ -65,7 +84,7 @@ def collection_env_config(
         sim_backend=sim_backend,
         device=device,
         terrain=terrain,
-        observation_groups=("proprioception", "heights", "noisy_heights"),
+        observation_groups=tuple(dict.fromkeys(groups)),
     )
 
 
@@ -98,12 +117,12 @@ def collect(
     actor, config = load_policy(Path(teacher))
     if config.get("kind") != "teacher":
         raise ValueError(f"{teacher} is a {config.get('kind')!r} checkpoint; collection needs a teacher")
-    normalizer = actor.obs_normalizer
+    stats = teacher_proprio_stats(actor)
     metadata = {
         "teacher": str(teacher),
         "teacher_env_steps": config["env_steps"],
-        "proprio_mean": normalizer.mean.tolist() if hasattr(normalizer, "_mean") else None,
-        "proprio_std": normalizer.std.tolist() if hasattr(normalizer, "_std") else None,
+        "proprio_mean": stats[0].tolist() if stats else None,
+        "proprio_std": stats[1].tolist() if stats else None,
     }
     written = {}
     for split, split_steps, split_seed in (("train", steps, seed), ("test", int(round(test_fraction * steps)), seed + 1)):
@@ -123,7 +142,7 @@ def collect(
             done_flags = []
             with torch.inference_mode():
                 for _ in range(length):
-                    actions = actor(TensorDict({g: obs[g] for g in ("proprioception", "heights")}, batch_size=[num_envs]))
+                    actions = actor(teacher_inputs(actor, obs))
                     for group in ("proprioception", "noisy_heights", "heights"):
                         arrays[group].append(obs[group].cpu().numpy())
                     arrays["teacher_actions"].append(actions.cpu().numpy())
@@ -378,8 +397,8 @@ class DaggerTrainer:
             initial, initial_config = load_student(Path(init_from))
             self.student.load_state_dict(initial.state_dict())
             self.init_from = {"path": str(init_from), "epoch": initial_config.get("epoch"), "env_steps": initial_config.get("env_steps")}
-        elif hasattr(self.actor.obs_normalizer, "_mean"):
-            self.student.set_normalization(self.actor.obs_normalizer.mean, self.actor.obs_normalizer.std)
+        elif (stats := teacher_proprio_stats(self.actor)) is not None:
+            self.student.set_normalization(*stats)
         self.student.train()
         self.optimizer = torch.optim.Adam(self.student.parameters(), lr=config.learning_rate)
         self.env_steps, self.updates, self.wall_s = 0, 0, 0.0
@@ -445,7 +464,7 @@ class DaggerTrainer:
             outputs, targets, clean = [], [], []
             for _ in range(config.tbptt_steps):
                 with torch.no_grad():
-                    label = self.actor(TensorDict({g: obs[g] for g in ("proprioception", "heights")}, batch_size=[config.num_envs]))
+                    label = self.actor(teacher_inputs(self.actor, obs))
                 out, state = self.student(obs["proprioception"], obs["noisy_heights"], state)
                 outputs.append(out)
                 targets.append(label)

@@ -28,7 +28,7 @@ from tensordict import TensorDict
 from perceptive_biped.env.commands import COMMAND_KINDS
 from perceptive_biped.env.cassie_env import GROUP_DIMS
 from perceptive_biped.env.rsl_rl_env import RslRlCassieEnv
-from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_from_teacher
+from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_from_teacher, widen_actor_state, widen_columns, widened_input_columns
 from perceptive_biped.terrain.curriculum import resize_curriculum_state
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, eval_condition_key, from_dict, parse_eval_condition, to_dict
@@ -298,6 +298,8 @@ class Trainer:
                 f"{directory}: --init-from needs a {self.config.policy} checkpoint"
                 f"{' (or a teacher, folded into a blind actor)' if self.config.policy == 'baseline' else ''}, got a {source_kind!r} one"
             )
+        else:
+            actor_state = self._widened(actor_state, data["config"], directory)
         ckpt.load_module_state(self.alg.actor, actor_state, f"{directory}/{ckpt.POLICY_FILE}")
         critic_loaded = False
         critic_path = directory / ckpt.STATE_DIR / "critic.safetensors"
@@ -346,10 +348,43 @@ class Trainer:
         # a fork's counters go on from the source's, whose own warm start they do not include
         return {"path": str(directory), "env_steps": self.env_steps, "iteration": self.iteration, "forked": True, "init_from": source.get("init_from")}
 
+    def _widened(self, actor_state: dict[str, torch.Tensor], source_config: dict, directory: Path) -> dict[str, torch.Tensor]:
+        """``actor_state`` widened to this run's actor groups when its source read fewer
+        (``TrainConfig.actor_privileged``), unchanged when they match. The added inputs' normaliser
+        statistics start from this run's first reset draws."""
+        source_groups = list(source_config.get("obs_groups", {}).get("actor", self.obs_groups["actor"]))
+        if source_groups == self.obs_groups["actor"]:
+            return actor_state
+        try:
+            widened_input_columns(source_groups, self.obs_groups["actor"], GROUP_DIMS)
+        except ValueError as err:
+            raise ckpt.CheckpointError(f"{directory}: its actor reads {source_groups}, this run's reads {self.obs_groups['actor']}: {err}") from err
+        observations = self.env.env.get_observations()
+        added = torch.cat([observations[g] for g in self.obs_groups["actor"] if g not in source_groups], dim=-1).cpu()
+        return widen_actor_state(actor_state, source_groups, self.obs_groups["actor"], GROUP_DIMS, added.mean(0), added.std(0, unbiased=False))
+
+    def _widen_optimizer_state(self, optimizer_state: dict, source_groups: list[str]) -> dict:
+        """Adam moments of the first LSTM layer's input weights moved to the widened columns (zero for new inputs)."""
+        columns, new_flat_dim = widened_input_columns(source_groups, self.obs_groups["actor"], GROUP_DIMS)
+        weight_ih = self.alg.actor.rnn.rnn.weight_ih_l0
+        params = [p for group in self.alg.optimizer.param_groups for p in group["params"]]
+        index = next(k for k, p in enumerate(params) if p is weight_ih)
+        moments = optimizer_state["state"].get(index, {})
+        latent = [new_flat_dim + k for k in range(weight_ih.shape[1] - new_flat_dim)]
+        for name in ("exp_avg", "exp_avg_sq"):
+            if name in moments:
+                moments[name] = widen_columns(moments[name], columns + latent, weight_ih.shape[1])
+        return optimizer_state
+
     def _restore(self, directory: Path, resize_curriculum: bool = False) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
         if resize_curriculum:
             data["json"]["curriculum"] = resize_curriculum_state(data["json"]["curriculum"], self.env.num_envs)
+        source_config = json.loads((directory / ckpt.CONFIG_FILE).read_text())
+        source_groups = list(source_config.get("obs_groups", {}).get("actor", self.obs_groups["actor"]))
+        if source_groups != self.obs_groups["actor"]:  # a fork that gives the actor more inputs
+            data["policy"] = self._widened(data["policy"], source_config, directory)
+            data["optimizer"] = self._widen_optimizer_state(data["optimizer"], source_groups)
         ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
         ckpt.load_module_state(self.alg.critic, data["critic"], f"{directory}/{ckpt.STATE_DIR}/critic.safetensors")
         try:
