@@ -15,7 +15,7 @@ import torch
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import PPOConfig, ScheduleConfig, TrainConfig, from_dict, preset, to_dict
 from perceptive_biped.training.release import steps_before_counter
-from perceptive_biped.training.trainer import Trainer, load_policy
+from perceptive_biped.training.trainer import Trainer, load_policy, scale_column_updates
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -104,6 +104,7 @@ def test_a_fork_that_gives_the_teacher_friction_starts_acting_as_its_source_and_
     assert torch.equal(new["rnn.rnn.weight_ih_l0"][:, :44], old["rnn.rnn.weight_ih_l0"][:, :44])
     assert torch.equal(new["rnn.rnn.weight_ih_l0"][:, 44], torch.zeros(1024))
     assert torch.equal(new["rnn.rnn.weight_ih_l0"][:, 45:], old["rnn.rnn.weight_ih_l0"][:, 44:])
+    widened_state = {k: v.clone() for k, v in fork.alg.actor.state_dict().items()}
     first = fork.save("widened", mark_latest=False)
     widened, widened_config = load_policy(first)
     original, _ = load_policy(saved)
@@ -125,11 +126,44 @@ def test_a_fork_that_gives_the_teacher_friction_starts_acting_as_its_source_and_
     assert warm.alg.actor.state_dict()["rnn.rnn.weight_ih_l0"].shape == (1024, 237)
     with pytest.raises(ckpt.CheckpointError, match="only widen"):
         Trainer(tiny(), tmp_path / "narrow", progress=False, init_from=after)
+    # the same fork with a 20x learning rate on the friction column: same rollout, the column moves far more
+    fast = Trainer(dataclasses.replace(config, actor_privileged_lr_scale=20.0), tmp_path / "fast", progress=False, fork_from=saved)
+    fast.train(total_steps=fast.env_steps + fast.steps_per_iteration)
+    start = widened_state["rnn.rnn.weight_ih_l0"]
+    moved = {name: (run.alg.actor.state_dict()["rnn.rnn.weight_ih_l0"] - start).abs().mean(0) for name, run in (("slow", fork), ("fast", fast))}
+    assert moved["fast"][44] > 10 * moved["slow"][44]
+    assert moved["fast"][:44].mean() < 1.5 * moved["slow"][:44].mean()  # the other inputs keep their rate
+    assert Trainer(tiny(), tmp_path / "fast", progress=False, resume=True).config.actor_privileged_lr_scale == 20.0
+    with pytest.raises(ValueError, match="actor_privileged is empty"):
+        dataclasses.replace(tiny(), actor_privileged_lr_scale=20.0)
+    with pytest.raises(ValueError, match="finite number > 0"):
+        dataclasses.replace(config, actor_privileged_lr_scale=0.0)
     with pytest.raises(ValueError, match="actor stays blind"):
         dataclasses.replace(tiny("baseline"), actor_privileged=("friction",))
     with pytest.raises(ValueError, match="must be distinct groups"):
         dataclasses.replace(tiny(), actor_privileged=("pelvis_mass",))
 
+
+
+def test_scaled_column_updates_equal_adam_with_a_larger_rate_on_those_columns():
+    torch.manual_seed(0)
+    inputs, targets = torch.randn(5, 8), torch.randn(3, 8)
+    start = torch.randn(3, 5)
+    scaled_columns, other_columns = [1, 3], [0, 2, 4]
+    weight = torch.nn.Parameter(start.clone())
+    optimizer = torch.optim.Adam([weight], lr=0.01)
+    scale_column_updates(optimizer, weight, scaled_columns, 7.0)
+    # reference: the columns as two tensors in two Adam parameter groups, the scaled one at 7x the rate
+    slow, fast = torch.nn.Parameter(start[:, other_columns].clone()), torch.nn.Parameter(start[:, scaled_columns].clone())
+    reference = torch.optim.Adam([{"params": [slow], "lr": 0.01}, {"params": [fast], "lr": 0.07}])
+    for _ in range(6):
+        for opt, matrix in ((optimizer, lambda: weight), (reference, lambda: torch.stack([slow[:, 0], fast[:, 0], slow[:, 1], fast[:, 1], slow[:, 2]], 1))):
+            opt.zero_grad()
+            ((matrix() @ inputs - targets) ** 2).sum().backward()
+            opt.step()
+    torch.testing.assert_close(weight.detach()[:, other_columns], slow.detach())
+    torch.testing.assert_close(weight.detach()[:, scaled_columns], fast.detach())
+    assert not torch.allclose(weight.detach(), start)
 
 @pytest.mark.parametrize("policy, critic", [("teacher", "asymmetric"), ("baseline", "recurrent")])
 def test_checkpoint_round_trip_and_resume_continue_counters_and_state(tmp_path, policy, critic):

@@ -193,11 +193,22 @@ def widened_input_columns(old_groups: list[str], new_groups: list[str], group_di
             f"can only widen an actor by adding flat observation groups: {old_groups} -> {new_groups} "
             "(same height group, the old groups in their old order)"
         )
+    return flat_group_columns(new_groups, old_flat, group_dims), sum(group_dims[g] for g in new_flat)
+
+
+def flat_group_columns(groups: list[str], names: list[str], group_dims: dict[str, int]) -> list[int]:
+    """RNN input column indices of the flat groups ``names`` in an actor reading ``groups``.
+
+    The RNN input is the flat groups in ``groups``' order (each ``group_dims[g]`` wide), then the
+    foot latents. Raises ValueError naming a group of ``names`` that is not a flat group of ``groups``.
+    """
     starts, offset = {}, 0
-    for group in new_flat:
+    for group in (g for g in groups if g not in HEIGHT_GROUPS):
         starts[group], offset = offset, offset + group_dims[group]
-    columns = [starts[g] + k for g in old_flat for k in range(group_dims[g])]
-    return columns, offset
+    missing = [g for g in names if g not in starts]
+    if missing:
+        raise ValueError(f"groups {missing} are not flat input groups of an actor on {groups} (flat ones: {list(starts)})")
+    return [starts[g] + k for g in names for k in range(group_dims[g])]
 
 
 def widen_actor_state(

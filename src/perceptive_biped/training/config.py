@@ -134,6 +134,12 @@ class TrainConfig:
             student never sees them and must infer them from what it does see; a baseline stays
             blind. ``--fork-from`` a teacher without them widens its actor with zero weights, so
             the fork starts acting exactly as its source.
+        actor_privileged_lr_scale: learning-rate multiplier for the first LSTM layer's input
+            weights of the ``actor_privileged`` columns (1 = the rest of the actor's rate). Adam
+            moves every weight by about the learning rate per step whatever its gradient, so an
+            input added at zero weight to a policy trained at a small fixed rate needs thousands of
+            iterations to matter; a multiplier lets it learn at its own pace while every other
+            weight keeps the line's recipe.
         critic: ``recurrent`` (the paper's 2 × 256 LSTM on the actor's inputs) or ``asymmetric``
             (MLP on proprioception, privileged and heights).
         checkpoint_minutes: wall-clock interval between checkpoints.
@@ -156,6 +162,7 @@ class TrainConfig:
     preset: str = "default"
     policy: str = "teacher"
     actor_privileged: tuple[str, ...] = ()
+    actor_privileged_lr_scale: float = 1.0
     critic: str = "asymmetric"
     env: EnvConfig = dataclasses.field(default_factory=lambda: EnvConfig(model=CassieModelConfig(sim_hz=1000.0)))
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
@@ -179,6 +186,13 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.actor_privileged: {list(self.actor_privileged)} must be distinct groups from {ACTOR_PRIVILEGED_GROUPS}")
         if self.actor_privileged and self.policy != "teacher":
             raise ValueError(f"TrainConfig.actor_privileged={list(self.actor_privileged)} is for a teacher; a {self.policy!r} actor stays blind")
+        if not (math.isfinite(self.actor_privileged_lr_scale) and self.actor_privileged_lr_scale > 0):
+            raise ValueError(f"TrainConfig.actor_privileged_lr_scale must be a finite number > 0, got {self.actor_privileged_lr_scale}")
+        if self.actor_privileged_lr_scale != 1.0 and not self.actor_privileged:
+            raise ValueError(
+                f"TrainConfig.actor_privileged_lr_scale={self.actor_privileged_lr_scale} scales the actor_privileged inputs' "
+                "learning rate, but actor_privileged is empty; give e.g. --config.actor-privileged friction"
+            )
         if self.critic not in CRITIC_KINDS:
             raise ValueError(f"TrainConfig.critic must be one of {CRITIC_KINDS}, got {self.critic!r}")
         if not self.checkpoint_minutes > 0:

@@ -28,7 +28,14 @@ from tensordict import TensorDict
 from perceptive_biped.env.commands import COMMAND_KINDS
 from perceptive_biped.env.cassie_env import GROUP_DIMS
 from perceptive_biped.env.rsl_rl_env import RslRlCassieEnv
-from perceptive_biped.policies.models import LocomotionRNNModel, blind_state_from_teacher, widen_actor_state, widen_columns, widened_input_columns
+from perceptive_biped.policies.models import (
+    LocomotionRNNModel,
+    blind_state_from_teacher,
+    flat_group_columns,
+    widen_actor_state,
+    widen_columns,
+    widened_input_columns,
+)
 from perceptive_biped.terrain.curriculum import resize_curriculum_state
 from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, eval_condition_key, from_dict, parse_eval_condition, to_dict
@@ -97,6 +104,27 @@ def package_versions() -> dict[str, str]:
         except importlib.metadata.PackageNotFoundError:
             versions[name] = "not installed"
     return versions
+
+
+def scale_column_updates(optimizer: torch.optim.Optimizer, parameter: torch.Tensor, columns: list[int], scale: float) -> tuple:
+    """Multiply every ``optimizer`` step's change of ``parameter[:, columns]`` by ``scale``.
+
+    For an element-wise optimizer without weight decay (Adam, SGD) this is a learning rate of
+    ``scale`` times the group's for those columns only, without splitting ``parameter`` into
+    separate tensors (which would change the model's state-dict layout). Returns the two hook
+    handles (``.remove()`` them to undo).
+    """
+    saved: dict[str, torch.Tensor] = {}
+
+    def remember(_optimizer, _args, _kwargs) -> None:
+        saved["columns"] = parameter.detach()[:, columns].clone()
+
+    def amplify(_optimizer, _args, _kwargs) -> None:
+        before = saved.pop("columns")
+        with torch.no_grad():
+            parameter[:, columns] = before + scale * (parameter[:, columns] - before)
+
+    return optimizer.register_step_pre_hook(remember), optimizer.register_step_post_hook(amplify)
 
 
 class Trainer:
@@ -187,6 +215,9 @@ class Trainer:
 
         with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints the models
             self.alg = PPO.construct_algorithm(self.env.get_observations(), self.env, self.rsl_cfg, device)
+        if config.actor_privileged_lr_scale != 1.0:
+            columns = flat_group_columns(self.obs_groups["actor"], list(config.actor_privileged), GROUP_DIMS)
+            scale_column_updates(self.alg.optimizer, self.alg.actor.rnn.rnn.weight_ih_l0, columns, config.actor_privileged_lr_scale)
         self.iteration = 0
         self.env_steps = 0
         self.wall_s = 0.0
