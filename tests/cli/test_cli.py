@@ -272,3 +272,33 @@ def test_evaluate_caps_torch_threads_at_its_thread_count(tmp_path):
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(saved)
+
+
+def test_input_column_weights_benchmark_measures_each_groups_columns_and_the_gate_shift(tmp_path):
+    import numpy as np
+    from safetensors.numpy import save_file
+
+    # actor input: 3 proprioception columns, 1 friction column, then 2 foot-latent columns
+    weights = np.zeros((8, 6), dtype=np.float32)
+    weights[:, :3] = 0.5
+    weights[:, 3] = np.array([0.1, -0.4, 0, 0, 0, 0, 0, 0.3], dtype=np.float32)
+    weights[:, 4:] = 9.0  # latents: not a flat group, must not leak into any group's statistics
+    checkpoint = tmp_path / "ckpt"
+    checkpoint.mkdir()
+    save_file({"rnn.rnn.weight_ih_l0": weights, "obs_normalizer._std": np.array([[1, 1, 1, 0.2]], dtype=np.float32)}, str(checkpoint / "policy.safetensors"))
+    (checkpoint / "config.json").write_text(json.dumps({
+        "obs_groups": {"actor": ["proprioception", "friction", "heights"]},
+        "group_dims": {"proprioception": 3, "friction": 1, "heights": 636},
+    }))
+    script = str(ROOT / "benchmarks" / "input_column_weights.py")
+    result = subprocess.run([sys.executable, script, str(checkpoint), "--group", "friction", "--low", "0.5", "--high", "1.1"],
+                            capture_output=True, text=True, check=True)
+    report = json.loads(result.stdout)
+    assert report["groups"]["proprioception"]["mean_abs_weight"] == pytest.approx(0.5)
+    assert report["groups"]["proprioception"]["min_column_l2"] == pytest.approx(0.5 * 8 ** 0.5)
+    assert report["groups"]["friction"]["mean_abs_weight"] == pytest.approx(0.8 / 8)
+    assert report["groups"]["friction"]["mean_column_l2"] == pytest.approx((0.01 + 0.16 + 0.09) ** 0.5)
+    # a 0.6 move of the raw friction factor is 3 normalised units; the largest |w| is 0.4
+    assert report["gate_shift"]["max"] == pytest.approx(0.4 * 3.0) and report["gate_shift"]["mean"] == pytest.approx(0.1 * 3.0)
+    bad = subprocess.run([sys.executable, script, str(checkpoint), "--group", "proprioception", "--low", "0", "--high", "1"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "one-column flat group" in bad.stderr and "['proprioception', 'friction']" in bad.stderr
