@@ -144,7 +144,6 @@ def test_a_fork_that_gives_the_teacher_friction_starts_acting_as_its_source_and_
         dataclasses.replace(tiny(), actor_privileged=("pelvis_mass",))
 
 
-
 def test_scaled_column_updates_equal_adam_with_a_larger_rate_on_those_columns():
     torch.manual_seed(0)
     inputs, targets = torch.randn(5, 8), torch.randn(3, 8)
@@ -164,6 +163,7 @@ def test_scaled_column_updates_equal_adam_with_a_larger_rate_on_those_columns():
     torch.testing.assert_close(weight.detach()[:, other_columns], slow.detach())
     torch.testing.assert_close(weight.detach()[:, scaled_columns], fast.detach())
     assert not torch.allclose(weight.detach(), start)
+
 
 @pytest.mark.parametrize("policy, critic", [("teacher", "asymmetric"), ("baseline", "recurrent")])
 def test_checkpoint_round_trip_and_resume_continue_counters_and_state(tmp_path, policy, critic):

@@ -181,8 +181,9 @@ def widened_input_columns(old_groups: list[str], new_groups: list[str], group_di
 
     ``new_groups`` must be ``old_groups`` with flat groups added (same height group, old order
     kept). The RNN input is the flat groups in order, then the foot latents (unchanged in width).
-    Returns the new column index of every old column (flat ones, then latents) and the width of
-    the new flat input. Raises ValueError naming both lists otherwise.
+    Returns the new column index of every old flat column and the width of the new flat input (the
+    latents follow it, so old latent column ``k`` lands at that width + ``k``). Raises ValueError
+    naming both lists otherwise.
     """
     old_flat = [g for g in old_groups if g not in HEIGHT_GROUPS]
     new_flat = [g for g in new_groups if g not in HEIGHT_GROUPS]
