@@ -230,6 +230,40 @@ def test_gaps_weight_puts_trenches_in_the_dagger_terrain_mix_and_survives_a_resu
     assert not (tmp_path / "never").exists()
 
 
+def test_dagger_terrain_weights_and_full_difficulty_share_shape_the_mix_and_survive_a_resume(tmp_path, tiny_teacher):
+    from perceptive_biped.terrain.generators import TERRAIN_TYPES
+    from perceptive_biped.training.distill import STUDENT_TERRAINS, DaggerConfig, DaggerTrainer, student_terrains
+
+    assert student_terrains() == STUDENT_TERRAINS  # no overrides: the paper's mix, half the resets at difficulty 1
+    mix = dict(student_terrains(0.5, (("squares", 3.0), ("flat", 0.0))).weights)
+    assert mix == {**dict(STUDENT_TERRAINS.weights), "gaps": 0.5, "squares": 3.0, "flat": 0.0}
+    teacher = tiny_teacher()
+    # squares at 1e6 beside five terrains at 1: P(another type in 8 draws) ~ 4e-5, and the seed fixes the draw
+    config = DaggerConfig(total_steps=40, num_envs=8, tbptt_steps=10, terrain_weights=(("squares", 1e6),), full_difficulty_probability=1.0)
+    trainer = DaggerTrainer(teacher, tmp_path / "d", config, num_threads=1)
+    trainer.train(progress=False)
+    assert {TERRAIN_TYPES[i] for i in trainer.env.terrain_type.tolist()} == {"squares"}
+    assert trainer.env.terrain_difficulty.tolist() == [1.0] * 8
+    resumed = DaggerTrainer(teacher, tmp_path / "d", dataclasses.replace(config, total_steps=80, terrain_weights=()), num_threads=1, resume=True)
+    assert resumed.config.terrain_weights == (("squares", 1e6),) and resumed.env.config.terrain.full_difficulty_probability == 1.0
+    # none at difficulty 1: every reset draws U(0, 1), so 8 draws of exactly 1.0 cannot happen
+    easy = DaggerTrainer(teacher, tmp_path / "easy", dataclasses.replace(config, full_difficulty_probability=0.0), num_threads=1)
+    easy.env.reset()
+    assert (easy.env.terrain_difficulty < 1.0).all()
+    for bad, match in (
+        ((("squares", -1.0),), "override for 'squares' must be a finite number >= 0"),
+        ((("squares", float("nan")),), "override for 'squares'"),
+        ((("lava", 1.0),), r"unknown terrain \['lava'\]"),
+        ((("hills", 1.0), ("hills", 2.0)), "name a terrain twice"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            DaggerConfig(terrain_weights=bad)
+    with pytest.raises(ValueError, match="gaps weight given twice"):
+        DaggerConfig(gaps_weight=1.0, terrain_weights=(("gaps", 2.0),))
+    with pytest.raises(ValueError, match="full_difficulty_probability must lie in"):
+        DaggerConfig(full_difficulty_probability=1.5)
+
+
 def test_dagger_rejects_bad_starts_and_configs(tmp_path, tiny_teacher):
     from perceptive_biped.training import checkpoint as ckpt
     from perceptive_biped.training.distill import DaggerConfig, DaggerTrainer

@@ -32,15 +32,33 @@ from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
 from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset
 
-def student_terrains(gaps_weight: float = 0.0) -> TerrainConfig:
+def student_terrains(
+    gaps_weight: float = 0.0,
+    weight_overrides: tuple[tuple[str, float], ...] = (),
+    full_difficulty_probability: float = 0.5,
+) -> TerrainConfig:
     """The student terrain mix: the five training terrains and flat at weight 1 each, and gaps
-    (trenches) at ``gaps_weight`` (0, the paper's mix, leaves them out), in ``mixed`` mode."""
+    (trenches) at ``gaps_weight`` (0, the paper's mix, leaves them out), in ``mixed`` mode.
+
+    ``weight_overrides`` replaces the weight of the named types (say ``(("squares", 3.0),)`` to
+    draw squares three times as often as each other type); ``full_difficulty_probability`` is the
+    share of resets at difficulty 1, the rest drawing U(0, 1) (the reference's 0.5)."""
     if not (gaps_weight >= 0 and np.isfinite(gaps_weight)):
         raise ValueError(f"gaps_weight must be a finite number >= 0, got {gaps_weight}")
-    return TerrainConfig(
-        curriculum="mixed",
-        weights=(("hills", 1.0), ("edges", 1.0), ("quantized_hills", 1.0), ("squares", 1.0), ("stairs", 1.0), ("flat", 1.0), ("gaps", float(gaps_weight))),
-    )
+    weights = {"hills": 1.0, "edges": 1.0, "quantized_hills": 1.0, "squares": 1.0, "stairs": 1.0, "flat": 1.0, "gaps": float(gaps_weight)}
+    names = [name for name, _ in weight_overrides]
+    if len(set(names)) != len(names):
+        raise ValueError(f"terrain weight overrides name a terrain twice: {names}")
+    if "gaps" in names and gaps_weight != 0:
+        raise ValueError(f"gaps weight given twice: gaps_weight={gaps_weight} and a terrain weight override {dict(weight_overrides)['gaps']}; give one")
+    unknown = sorted(set(names) - set(weights))
+    if unknown:
+        raise ValueError(f"terrain weight overrides: unknown terrain {unknown}; allowed: {sorted(weights)}")
+    for name, weight in weight_overrides:
+        if not (np.isfinite(weight) and weight >= 0):
+            raise ValueError(f"terrain weight override for {name!r} must be a finite number >= 0, got {weight}")
+        weights[name] = float(weight)
+    return TerrainConfig(curriculum="mixed", weights=tuple(weights.items()), full_difficulty_probability=float(full_difficulty_probability))
 
 
 STUDENT_TERRAINS = student_terrains()
@@ -339,15 +357,24 @@ class DaggerConfig:
     gaps_weight: float = 0.0
     """Sampling weight of gaps (trenches) beside the six student terrains at 1 each; 0 is the
     dataset method's mix, the teacher trained with 0.5 beside five terrains at 1."""
+    terrain_weights: tuple[tuple[str, float], ...] = ()
+    """Sampling weights replacing those of the named terrain types in the student mix (each 1,
+    gaps ``gaps_weight``), e.g. ``squares 3 hills 2``; empty keeps the mix."""
+    full_difficulty_probability: float = 0.5
+    """Share of resets at difficulty 1 (the evaluation's); the others draw U(0, 1)."""
 
     def __post_init__(self) -> None:
-        student_terrains(self.gaps_weight)
+        self.terrain()  # a bad weight or probability fails here, before anything loads
         counts = {k: getattr(self, k) for k in ("total_steps", "num_envs", "tbptt_steps", "checkpoint_every_steps")}
         bad = {k: v for k, v in counts.items() if v < 1}
         if bad:
             raise ValueError(f"DaggerConfig: {bad} must be >= 1")
         if not self.learning_rate > 0:
             raise ValueError(f"DaggerConfig: learning_rate must be > 0, got {self.learning_rate}")
+
+    def terrain(self) -> TerrainConfig:
+        """The terrain mix this run's envs draw from (:func:`student_terrains`)."""
+        return student_terrains(self.gaps_weight, self.terrain_weights, self.full_difficulty_probability)
 
 
 class DaggerTrainer:
@@ -390,7 +417,7 @@ class DaggerTrainer:
         if teacher_config.get("kind") != "teacher":
             raise ValueError(f"{teacher} is a {teacher_config.get('kind')!r} checkpoint; DAgger needs a teacher")
         torch.manual_seed(config.seed)
-        self.env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads, terrain=student_terrains(config.gaps_weight)))
+        self.env = CassieEnv(collection_env_config(teacher_config, config.num_envs, config.seed, num_threads, terrain=config.terrain()))
         self.student = StudentPolicy()
         self.init_from = None
         if init_from is not None:
