@@ -15,6 +15,8 @@ c = 0.75 has the reference code's tile relief (U(0.1, 0.4) m against the paper's
 ``--pd-target-margin-rad`` runs the policy on a robot whose PD targets may pass the joint limits by
 another margin than the one it trained on (``CassieModelConfig.pd_target_margin_rad``).
 ``--pelvis-mass-scale 0.7 0.7`` pins the pelvis mass factor, every other draw unchanged.
+``--height-noise clean`` gives a student the exact height samples (the teacher's) instead of the
+noise model's ``nominal`` mode, to show what the noise costs it (``offset``, ``noisy``: those modes).
 Prints a table on stderr and one JSON object on stdout.
 """
 
@@ -28,7 +30,7 @@ import torch
 
 from perceptive_biped.evaluation.experiments import DYNAMICS
 from perceptive_biped.evaluation.policies import add_pelvis_mass_scale_option, load_eval_policy, margin_argument
-from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, RANDOMIZED_FACTORS, as_table, terrain_sweep
+from perceptive_biped.evaluation.terrain_sweep import DEFAULT_TILT_RAD, HEIGHT_NOISE_MODES, RANDOMIZED_FACTORS, as_table, terrain_sweep
 
 
 def main() -> None:
@@ -51,6 +53,10 @@ def main() -> None:
         "--pd-target-margin-rad", type=margin_argument,
         help="run the policy on a robot whose PD targets may pass the joint limits by this much [rad] (default: the one it trained on)",
     )
+    parser.add_argument(
+        "--height-noise", choices=HEIGHT_NOISE_MODES, default="nominal",
+        help="a student's noisy heights: the noise model's nominal mode (as evaluate), offset or noisy, or clean (the exact samples)",
+    )
     add_pelvis_mass_scale_option(parser)
     args = parser.parse_args()
     torch.set_num_threads(max(args.threads, 1))
@@ -59,7 +65,7 @@ def main() -> None:
         policy.pd_target_margin_rad = args.pd_target_margin_rad
     result = terrain_sweep(
         policy, args.terrain, tuple(args.difficulty), args.episodes, args.seed, args.threads, args.tilt_rad,
-        dynamics=args.dynamics, only=args.only, pelvis_mass_scale=args.pelvis_mass_scale,
+        dynamics=args.dynamics, only=args.only, pelvis_mass_scale=args.pelvis_mass_scale, height_noise=args.height_noise,
     )
     print(as_table(result), file=sys.stderr)
     print(json.dumps(result))

@@ -168,3 +168,25 @@ def test_pelvis_mass_scale_pins_the_pelvis_and_keeps_the_other_draws():
         terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, dynamics="nominal", pelvis_mass_scale=(0.7, 0.7))
     only = terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, only="friction", pelvis_mass_scale=(0.7, 0.7))
     assert set(only["rows"][0]["success_by_factor"]) == {"friction_factor"}
+
+
+def test_clean_height_noise_gives_a_student_the_exact_samples():
+    from types import SimpleNamespace
+
+    import torch
+
+    from perceptive_biped.evaluation import experiments
+
+    student_like = SimpleNamespace(groups=("proprioception", "noisy_heights"), pd_target_margin_rad=0.0)
+    observations = {}
+    for mode in ("clean", "nominal"):
+        env = experiments._env_for(student_like, 2, 3, mode=mode, extra_groups=("heights",), sim=experiments.SimChoice(threads=1))
+        obs = env.reset()
+        observations[mode] = (obs["noisy_heights"], obs["heights"])
+    clean_noisy, clean_exact = observations["clean"]
+    assert torch.equal(clean_noisy, clean_exact) and clean_exact.abs().min() > 0.5  # the ground, a pelvis height below
+    nominal_noisy, nominal_exact = observations["nominal"]
+    assert torch.equal(nominal_exact, clean_exact)  # same seed, same terrain: only the noise differs
+    assert (nominal_noisy - nominal_exact).abs().max() > 1e-3
+    with pytest.raises(ValueError, match=r"unknown height_noise 'foggy'; allowed: \('nominal', 'offset', 'noisy', 'clean'\)"):
+        terrain_sweep(load_eval_policy("zero"), "squares", (1.0,), episodes=2, height_noise="foggy")

@@ -220,7 +220,9 @@ def _env_for(
     if sim.randomize and sim.randomization is not None:
         config = dataclasses.replace(config, randomization=dataclasses.replace(sim.randomization, enabled=True))
     if "noisy_heights" in groups:
-        config = dataclasses.replace(config, height_noise=HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False))
+        # "clean": the student reads the exact samples, to tell what the noise model costs it
+        noise = HeightNoiseConfig(enabled=False) if mode == "clean" else HeightNoiseConfig(forced_mode=mode, redraw_during_episode=False)
+        config = dataclasses.replace(config, height_noise=noise)
     return CassieEnv(config, auto_reset=False)
 
 

@@ -33,6 +33,10 @@ from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
 RANDOMIZED_FACTORS = ("damping", "mass", "friction")
 """Factors of the domain randomisation that ``terrain_sweep(only=...)`` can draw alone."""
 
+HEIGHT_NOISE_MODES = ("nominal", "offset", "noisy", "clean")
+"""What a student's noisy heights are in a sweep: a forced mode of the noise model (evaluation's
+``nominal``, as ``evaluate``), or ``clean``, the exact samples the teacher reads."""
+
 DEFAULT_TILT_RAD = 0.5
 """Attitude [rad] (about 29°) beyond which a fall counts as ``tipped``."""
 
@@ -114,6 +118,7 @@ def terrain_sweep(
     dynamics: str = "randomized",
     only: str | None = None,
     pelvis_mass_scale: tuple[float, float] | None = None,
+    height_noise: str = "nominal",
 ) -> dict:
     """Run ``episodes`` forward-1 m/s episodes of ``policy`` on ``terrain`` at each curriculum
     difficulty (2 kHz physics, ``threads`` MuJoCo threads). ``dynamics`` is one of
@@ -124,7 +129,8 @@ def terrain_sweep(
     ``only`` (one of ``RANDOMIZED_FACTORS``) draws that factor from its training range and keeps
     the other two nominal, to see which one costs the success. ``pelvis_mass_scale`` draws the
     pelvis mass factor from that range, every other draw unchanged
-    (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`). Returns ``{"rows": [...], ...}``:
+    (:class:`~perceptive_biped.env.config.DomainRandomizationConfig`). ``height_noise``
+    (:data:`HEIGHT_NOISE_MODES`) is what a student's noisy heights are; other policies ignore it. Returns ``{"rows": [...], ...}``:
     per difficulty the success rate and its standard error, the mean forward speed [m/s] and the
     :func:`failure_modes` counts, :func:`success_by_factor` (terciles of each randomised factor)
     and per motor the mean fraction of steps at which the clip to the target range
@@ -135,6 +141,8 @@ def terrain_sweep(
         raise ValueError(f"difficulties must be a non-empty list in (0, 1], got {difficulties!r}")
     if episodes < 2:
         raise ValueError(f"episodes must be >= 2 (standard errors need two), got {episodes}")
+    if height_noise not in HEIGHT_NOISE_MODES:
+        raise ValueError(f"unknown height_noise {height_noise!r}; allowed: {HEIGHT_NOISE_MODES}")
     randomize, ranges = experiments.randomization_for(dynamics)
     if only is not None and (only not in RANDOMIZED_FACTORS or not randomize):
         raise ValueError(f"only must be one of {RANDOMIZED_FACTORS} with randomised dynamics, got {only!r} (dynamics={dynamics!r})")
@@ -153,7 +161,7 @@ def terrain_sweep(
     rows = []
     for difficulty in difficulties:
         # a fresh env per row: every row draws the same randomisation and recurrent start
-        env = experiments._env_for(policy, episodes, seed, sim=sim)
+        env = experiments._env_for(policy, episodes, seed, mode=height_noise, sim=sim)
         field = env.config.model.height_field
         results = run_episodes(policy, env, seeded_layouts(terrain, field, difficulty, episodes, seed), record=True)
         summary = results.summary()
@@ -181,6 +189,7 @@ def terrain_sweep(
         "dynamics": label,
         "friction_draw": ranges.friction_draw if randomize else None,
         "pelvis_mass_scale": None if pelvis_mass_scale is None else list(pelvis_mass_scale),
+        "height_noise": height_noise if "noisy_heights" in policy.groups else None,
         "wall_s": round(time.perf_counter() - start, 1),
         "rows": rows,
     }
