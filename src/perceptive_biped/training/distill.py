@@ -32,6 +32,7 @@ from perceptive_biped.training import checkpoint as ckpt
 from perceptive_biped.training.config import TrainConfig, from_dict, to_dict
 from perceptive_biped.training.dataset import DatasetWriter, EpisodeDataset
 
+
 def student_terrains(
     gaps_weight: float = 0.0,
     weight_overrides: tuple[tuple[str, float], ...] = (),
