@@ -28,12 +28,13 @@ from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
 from perceptive_biped.robot import MOTOR_NAMES
 from perceptive_biped.robot.cassie import HeightFieldConfig
+from perceptive_biped.sensing.noise import NOISE_MODES
 from perceptive_biped.terrain.generators import TERRAIN_TYPES, generate_terrain
 
 RANDOMIZED_FACTORS = ("damping", "mass", "friction")
 """Factors of the domain randomisation that ``terrain_sweep(only=...)`` can draw alone."""
 
-HEIGHT_NOISE_MODES = ("nominal", "offset", "noisy", "clean")
+HEIGHT_NOISE_MODES = (*NOISE_MODES, "clean")
 """What a student's noisy heights are in a sweep: a forced mode of the noise model (evaluation's
 ``nominal``, as ``evaluate``), or ``clean``, the exact samples the teacher reads."""
 

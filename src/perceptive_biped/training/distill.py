@@ -52,13 +52,11 @@ def student_terrains(
         raise ValueError(f"terrain weight overrides name a terrain twice: {names}")
     if "gaps" in names and gaps_weight != 0:
         raise ValueError(f"gaps weight given twice: gaps_weight={gaps_weight} and a terrain weight override {dict(weight_overrides)['gaps']}; give one")
-    unknown = sorted(set(names) - set(weights))
-    if unknown:
-        raise ValueError(f"terrain weight overrides: unknown terrain {unknown}; allowed: {sorted(weights)}")
     for name, weight in weight_overrides:
         if not (np.isfinite(weight) and weight >= 0):
             raise ValueError(f"terrain weight override for {name!r} must be a finite number >= 0, got {weight}")
         weights[name] = float(weight)
+    # an unknown name lands in weights, and TerrainConfig refuses it naming the allowed types
     return TerrainConfig(curriculum="mixed", weights=tuple(weights.items()), full_difficulty_probability=float(full_difficulty_probability))
 
 
