@@ -374,3 +374,42 @@ def test_heading_target_integrates_the_commanded_yaw_rate_from_the_reset_yaw():
     assert reward[0] < 0.5 < 0.9 < reward[1]
     env.reset_envs(np.array([0]))
     np.testing.assert_allclose(env.heading_target[0].item(), env.state.yaw[0].item(), atol=1e-6)
+
+
+def test_foot_friction_ratio_is_taken_about_mujocos_contact_normal_on_a_slope():
+    from perceptive_biped.terrain.curriculum import TerrainConfig
+
+    # terrain off keeps the slope at reset; the reward term reads the ratio the env reports
+    env = small_env(num_envs=3, terrain=TerrainConfig(enabled=False), rewards=RewardConfig(friction_demand=1.0))
+    field = env.config.model.height_field
+    coordinate = -field.half_extent_m + field.cell_m * np.arange(field.num_vertices)
+    slope = 0.12  # rising along x: a vertical load there needs 0.12 of friction
+    env.set_terrain(np.arange(3), np.repeat(np.broadcast_to(slope * coordinate, (len(coordinate),) * 2)[None], 3, axis=0))
+    env.reset()
+    normal = np.array([-slope, 0.0, 1.0]) / math.hypot(slope, 1.0)
+    terrain_geom = env.cassie.indices.terrain_geom
+    compared, charged = 0, 0.0
+    for _ in range(10):
+        charged_before = env.episode_term_sums["friction_demand"].clone()
+        env.step(torch.zeros(3, 10))
+        ratio = env.foot_friction_ratio().numpy()
+        charge = (env.episode_term_sums["friction_demand"] - charged_before).numpy()
+        np.testing.assert_allclose(charge, -np.clip(ratio - 0.35, 0.0, 1.0).sum(-1), atol=1e-6)
+        charged += float(-charge.sum())
+        for env_id in range(3):
+            # every foot-terrain contact MuJoCo made is about the plane's normal (sign: geom order)
+            data = env.physics.get_data(env_id)
+            for contact in data.contact[: data.ncon]:
+                if terrain_geom in (contact.geom1, contact.geom2):
+                    assert abs(float(contact.frame[:3] @ normal)) == pytest.approx(1.0, abs=1e-6)
+            # the terrain's force on each foot is minus MuJoCo's contact sensor (force on the terrain)
+            force_on_feet = -env.state.foot_force[env_id].numpy().astype(float)
+            for side in range(2):
+                normal_force = float(force_on_feet[side] @ normal)
+                if normal_force <= env.config.rewards.contact_threshold_n:
+                    assert ratio[env_id, side] == 0.0
+                    continue
+                expected = np.linalg.norm(force_on_feet[side] - normal_force * normal) / normal_force
+                assert ratio[env_id, side] == pytest.approx(expected, rel=1e-4, abs=1e-5)
+                compared += 1
+    assert compared >= 20 and charged > 0.1  # loaded stance feet and real charges, not empty sums

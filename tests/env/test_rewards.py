@@ -2,11 +2,12 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from perceptive_biped.env.config import RewardConfig
-from perceptive_biped.env.rewards import REWARD_TERMS, RewardInputs, compute_rewards
+from perceptive_biped.env.rewards import REWARD_TERMS, RewardInputs, compute_rewards, contact_friction_ratio
 
 CFG = RewardConfig()
 
@@ -37,6 +38,7 @@ def make_inputs(**overrides) -> RewardInputs:
         foot_offset=torch.zeros(n, 2, 3),
         pelvis_height=torch.full((n,), 1.0),
         heading_error=torch.zeros(n),
+        friction_ratio=torch.zeros(n, 2),
     )
     values.update({k: torch.as_tensor(v, dtype=values[k].dtype) for k, v in overrides.items()})
     values["gait_period_s"] = 0.7
@@ -249,3 +251,29 @@ def test_heading_is_off_by_default_so_the_reference_reward_is_unchanged():
     assert "heading" not in terms
     _, terms = compute_rewards(make_inputs(heading_error=[1.0]), RewardConfig(heading=0.3), 1.0)
     assert float(terms["heading"][0]) == pytest.approx(0.3 * math.exp(-4.0), rel=1e-5)
+
+
+def test_contact_friction_ratio_is_the_tangential_over_the_normal_force_about_the_surface_normal():
+    # a 30° slope rising along x; the force is 100 N along the normal plus 40 N along the slope
+    angle = math.radians(30.0)
+    normal = torch.tensor([-math.sin(angle), 0.0, math.cos(angle)])
+    along_slope = torch.tensor([math.cos(angle), 0.0, math.sin(angle)])
+    force = torch.stack([100.0 * normal + 40.0 * along_slope, 5.0 * normal + 40.0 * along_slope, -100.0 * normal])
+    ratio = contact_friction_ratio(force, normal.expand(3, 3), min_normal_n=10.0)
+    # loaded: 40 / 100; under the threshold (5 N) and pulling away from the surface: 0
+    np.testing.assert_allclose(ratio.numpy(), [0.4, 0.0, 0.0], atol=1e-6)
+    # a vertical load on that slope needs tan 30° of friction to stand
+    vertical = contact_friction_ratio(torch.tensor([0.0, 0.0, 300.0]), normal, min_normal_n=10.0)
+    assert float(vertical) == pytest.approx(math.tan(angle), rel=1e-5)
+
+
+@pytest.mark.parametrize("ratios, expected", [([0.2, 0.3], 0.0), ([0.55, 0.2], -0.2), ([0.6, 0.45], -0.25 - 0.1), ([2.0, 0.0], -1.0)])
+def test_friction_demand_charges_each_foot_for_the_friction_it_needs_beyond_the_free_share(ratios, expected):
+    assert term("friction_demand", friction_ratio=[ratios]) == pytest.approx(expected, abs=1e-6)
+    assert RewardConfig().friction_demand == 0.0  # off by default: the reference reward is unchanged
+    loose = RewardConfig(friction_demand_free=0.5)
+    assert float(REWARD_TERMS["friction_demand"](make_inputs(friction_ratio=[ratios]), loose)[0]) == pytest.approx(
+        -sum(min(max(r - 0.5, 0.0), 1.0) for r in ratios), abs=1e-6
+    )
+    with pytest.raises(ValueError, match="friction_demand_free"):
+        RewardConfig(friction_demand_free=-0.1)

@@ -41,3 +41,19 @@ def test_height_at_clamps_outside_and_reports_inside():
     np.testing.assert_allclose(terrain.height_at(xy.expand(2, -1, -1)).numpy(), [[0, 0, 0], [8, 0, 4.5]])
     inside = terrain.inside(torch.tensor([[0.0, 0.0], [1.5, 0.0], [0.0, -1.2]]), margin_m=0.6)
     assert inside.tolist() == [True, False, True]
+
+
+def test_normal_at_is_the_exact_normal_of_a_plane_and_upward_on_flat_ground():
+    config = HeightFieldConfig(half_extent_m=2.0, cell_m=0.05)
+    field = TerrainHeights(2, config)
+    coordinate = -config.half_extent_m + config.cell_m * np.arange(config.num_vertices)
+    x, y = np.meshgrid(coordinate, coordinate)  # rows run along y, columns along x
+    slope_x, slope_y = 0.15, -0.4
+    field.set([1], (slope_x * x + slope_y * y)[None])
+    points = torch.tensor([[[0.0, 0.0], [0.37, -1.12], [1.5, 0.83]]]).expand(2, -1, -1).contiguous()
+    normal = field.normal_at(points)
+    expected = np.array([-slope_x, -slope_y, 1.0]) / np.linalg.norm([-slope_x, -slope_y, 1.0])
+    np.testing.assert_allclose(normal[1].numpy(), np.broadcast_to(expected, (3, 3)), atol=1e-5)
+    np.testing.assert_allclose(normal[0].numpy(), np.broadcast_to([0.0, 0.0, 1.0], (3, 3)), atol=1e-7)
+    # one env's normal from env_ids matches the full batch's
+    np.testing.assert_allclose(field.normal_at(points[:1], torch.tensor([1])).numpy(), normal[1:].numpy())

@@ -33,7 +33,7 @@ from perceptive_biped.env import gait
 from perceptive_biped.env.commands import COMMAND_KINDS, command_kind, sample_commands
 from perceptive_biped.env.config import EnvConfig
 from perceptive_biped.env.randomization import sample_parameters
-from perceptive_biped.env.rewards import RewardInputs, compute_rewards
+from perceptive_biped.env.rewards import RewardInputs, compute_rewards, contact_friction_ratio
 from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_quat, rotate_into_heading, wrap_angle, yaw_from_quat
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD, SIDES, CassieModel
 from perceptive_biped.sensing import HEIGHT_POINTS_PER_FOOT
@@ -276,6 +276,7 @@ class CassieEnv:
             pelvis_height=state.pelvis_height,
             stance_s=cfg.stance_ratio * cfg.gait_period_steps * self.policy_dt_s,
             heading_error=wrap_angle(state.yaw - self.heading_target),
+            friction_ratio=self.foot_friction_ratio(),
         )
         self.foot_anchor = torch.where(in_contact[..., None], state.foot_pos, self.foot_anchor)
         rewards, terms = compute_rewards(inputs, cfg.rewards, self.gait_clock_factor)
@@ -319,6 +320,15 @@ class CassieEnv:
         """Reset only ``env_ids`` (new randomisation, command and state) and return all observations."""
         self._reset_envs(as_env_ids(env_ids, self.num_envs))
         return self.get_observations()
+
+    def foot_friction_ratio(self) -> torch.Tensor:
+        """Per foot, the friction coefficient its contact asks for now (N, 2): |F_t| / F_n of the
+        terrain's net force on it about the terrain normal under its sole, 0 below the reward's
+        contact threshold [N] (:func:`~perceptive_biped.env.rewards.contact_friction_ratio`)."""
+        state = self.state
+        normal = self.terrain.normal_at(state.foot_pos[..., :2])
+        # MuJoCo's contact sensor reports the force on the terrain; the foot gets its opposite
+        return contact_friction_ratio(-state.foot_force, normal, self.config.rewards.contact_threshold_n)
 
     def set_terrain(self, env_ids: np.ndarray | torch.Tensor, heights_m: np.ndarray) -> None:
         """Give ``env_ids`` new terrain: heights [m] (len(env_ids), rows, cols), rows along +y.

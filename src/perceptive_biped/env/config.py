@@ -159,6 +159,12 @@ class RewardConfig:
     # (docs/measurements/heading_drift/)
     heading: float = 0.0
     heading_scale_rad: float = 0.5
+    # not in the paper or the reference (weight 0): charges stance forces for the friction they need
+    # beyond friction_demand_free. Our policies fail hills when friction is × 0.5–0.7 of nominal, and
+    # on hills the whole stance sits nearer the friction cone's edge
+    # (docs/measurements/evaluation_dynamics/, docs/measurements/friction_demand_reward/)
+    friction_demand: float = 0.0
+    friction_demand_free: float = 0.35
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
     foot_force_scale_n: float = 300.0
@@ -188,6 +194,7 @@ class RewardConfig:
         "foot_placement",
         "pelvis_height",
         "heading",
+        "friction_demand",
     )
 
     def __post_init__(self) -> None:
@@ -199,6 +206,7 @@ class RewardConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"RewardConfig.{name} must be > 0, got {getattr(self, name)!r}")
         _check_range("RewardConfig", "airtime_target_s", self.airtime_target_s, 0.0, 10.0)
+        _check_range("RewardConfig", "friction_demand_free", self.friction_demand_free, 0.0, 10.0)
 
     def weights(self) -> dict[str, float]:
         """Term name → weight."""

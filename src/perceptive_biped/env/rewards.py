@@ -49,6 +49,9 @@ class RewardInputs:
         stance_s: how long each foot is in stance per gait period [s].
         heading_error: pelvis yaw minus the commanded heading ψ₀ + ∫ω_cmd dt, wrapped to (−π, π]
             (N,) [rad], ψ₀ the yaw at the episode's start.
+        friction_ratio: per foot, the friction coefficient its contact asks for, |F_t| / F_n of the
+            terrain's net force on it about the terrain normal under it, 0 off the ground (N, 2)
+            (:func:`contact_friction_ratio`).
     """
 
     base_lin_vel: torch.Tensor
@@ -76,6 +79,21 @@ class RewardInputs:
     pelvis_height: torch.Tensor
     stance_s: float
     heading_error: torch.Tensor
+    friction_ratio: torch.Tensor
+
+
+def contact_friction_ratio(force: torch.Tensor, normal: torch.Tensor, min_normal_n: float) -> torch.Tensor:
+    """|F_t| / F_n per foot: the friction coefficient the contact force ``force`` (..., 3) [N] needs
+    against a surface of unit normal ``normal`` (..., 3), with F_n = F·n and F_t = F − F_n·n; 0 where
+    F_n ≤ ``min_normal_n`` [N] (a foot in the air or barely touching, whose ratio is noise).
+
+    With the foot's net contact force this is what a single contact carrying it would need: a
+    foot sliding under friction μ sits at μ, a foot that stands needs the ratio or more.
+    """
+    normal_force = (force * normal).sum(-1)
+    tangential = torch.linalg.vector_norm(force - normal_force[..., None] * normal, dim=-1)
+    loaded = normal_force > min_normal_n
+    return torch.where(loaded, tangential / torch.clamp(normal_force, min=min_normal_n), torch.zeros_like(normal_force))
 
 
 def foot_frc(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
@@ -244,6 +262,13 @@ def heading(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """exp(−(δ/s)²) with δ the heading error [rad] and s ``heading_scale_rad``: 1 on the commanded
     heading, e⁻¹ at s off it, at every command."""
     return torch.exp(-((x.heading_error / cfg.heading_scale_rad) ** 2))
+
+
+def friction_demand(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """−Σ_f clip(μ_f − μ_free, 0, 1), μ_f the friction coefficient foot f's contact asks for
+    (``friction_ratio``) and μ_free ``friction_demand_free``: stance forces that would slide on a
+    more slippery surface cost in proportion to how much more friction they need."""
+    return -torch.clamp(x.friction_ratio - cfg.friction_demand_free, 0.0, 1.0).sum(-1)
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {

@@ -67,6 +67,22 @@ class TerrainHeights:
         upper = h00 + fv * (h10 - h00) + fu * (h11 - h10)  # triangle (r,c),(r+1,c),(r+1,c+1)
         return torch.where(fu >= fv, lower, upper)
 
+    def normal_at(self, xy: torch.Tensor, env_ids: torch.Tensor | None = None) -> torch.Tensor:
+        """Unit upward terrain normal under world points ``xy`` (E, P, 2) [m] → (E, P, 3).
+
+        From central differences of :meth:`height_at` one cell either side in x and y, so it is
+        the exact normal of a plane and the slope averaged over two cells elsewhere (a tile or
+        tread edge tilts it within a cell of the edge).
+        """
+        step = self.config.cell_m
+        offsets = torch.tensor([[step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step]], dtype=xy.dtype, device=xy.device)
+        points = (xy[..., None, :] + offsets).reshape(xy.shape[0], -1, 2)
+        heights = self.height_at(points, env_ids).reshape(*xy.shape[:-1], 4)
+        slope_x = (heights[..., 0] - heights[..., 1]) / (2 * step)
+        slope_y = (heights[..., 2] - heights[..., 3]) / (2 * step)
+        normal = torch.stack([-slope_x, -slope_y, torch.ones_like(slope_x)], dim=-1)
+        return normal / torch.linalg.vector_norm(normal, dim=-1, keepdim=True)
+
     def inside(self, xy: torch.Tensor, margin_m: float) -> torch.Tensor:
         """Whether world points ``xy`` (..., 2) lie at least ``margin_m`` inside the field."""
         limit = self.config.half_extent_m - margin_m
