@@ -57,3 +57,22 @@ def test_normal_at_is_the_exact_normal_of_a_plane_and_upward_on_flat_ground():
     np.testing.assert_allclose(normal[0].numpy(), np.broadcast_to([0.0, 0.0, 1.0], (3, 3)), atol=1e-7)
     # one env's normal from env_ids matches the full batch's
     np.testing.assert_allclose(field.normal_at(points[:1], torch.tensor([1])).numpy(), normal[1:].numpy())
+
+
+def test_normal_at_stays_level_on_a_tile_top_next_to_its_edge():
+    config = HeightFieldConfig(half_extent_m=2.0, cell_m=0.05)
+    field = TerrainHeights(1, config)
+    coordinate = -config.half_extent_m + config.cell_m * np.arange(config.num_vertices)
+    tile = np.where(np.broadcast_to(coordinate, (len(coordinate),) * 2) >= 0.5, 0.3, 0.0)  # a 30 cm rise at x = 0.5 m
+    field.set([0], tile[None])
+    # the piecewise-linear field (MuJoCo's too) ramps up between the vertices at 0.45 and 0.5 m: on
+    # the top and below the ramp, a fraction of a cell from it, a central difference would tilt both
+    points = torch.tensor([[[0.52, 0.0], [0.43, 0.3], [1.0, -0.2]]])
+    np.testing.assert_allclose(field.normal_at(points)[0].numpy(), np.broadcast_to([0.0, 0.0, 1.0], (3, 3)), atol=1e-7)
+    # on a smooth hill the slope is within a cell's curvature of the analytic one
+    x, y = np.meshgrid(coordinate, coordinate)
+    field.set([0], (0.2 * np.sin(2.0 * x) * np.cos(1.5 * y))[None])
+    point = np.array([0.3, 0.4])
+    slope = np.array([0.4 * np.cos(2.0 * point[0]) * np.cos(1.5 * point[1]), -0.3 * np.sin(2.0 * point[0]) * np.sin(1.5 * point[1])])
+    expected = np.array([*-slope, 1.0]) / np.linalg.norm([*-slope, 1.0])
+    np.testing.assert_allclose(field.normal_at(torch.tensor([[point]], dtype=torch.float32))[0, 0].numpy(), expected, atol=0.02)

@@ -70,16 +70,24 @@ class TerrainHeights:
     def normal_at(self, xy: torch.Tensor, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Unit upward terrain normal under world points ``xy`` (E, P, 2) [m] → (E, P, 3).
 
-        From central differences of :meth:`height_at` one cell either side in x and y, so it is
-        the exact normal of a plane and the slope averaged over two cells elsewhere (a tile or
-        tread edge tilts it within a cell of the edge).
+        Each slope is the minmod of the one-sided differences of :meth:`height_at` one cell
+        either side in x and in y: the smaller of the two when they agree in sign, else 0. That
+        is the exact normal of a plane and within a cell's curvature of a smooth hill's, and it
+        stays level on a tile or tread top next to its edge, where a central difference would
+        tilt it by the edge's height over two cells.
         """
         step = self.config.cell_m
-        offsets = torch.tensor([[step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step]], dtype=xy.dtype, device=xy.device)
+        offsets = torch.tensor([[step, 0.0], [-step, 0.0], [0.0, step], [0.0, -step], [0.0, 0.0]], dtype=xy.dtype, device=xy.device)
         points = (xy[..., None, :] + offsets).reshape(xy.shape[0], -1, 2)
-        heights = self.height_at(points, env_ids).reshape(*xy.shape[:-1], 4)
-        slope_x = (heights[..., 0] - heights[..., 1]) / (2 * step)
-        slope_y = (heights[..., 2] - heights[..., 3]) / (2 * step)
+        heights = self.height_at(points, env_ids).reshape(*xy.shape[:-1], 5)
+        centre = heights[..., 4]
+
+        def minmod(ahead: torch.Tensor, behind: torch.Tensor) -> torch.Tensor:
+            forward, backward = (ahead - centre) / step, (centre - behind) / step
+            smaller = torch.where(forward.abs() < backward.abs(), forward, backward)
+            return torch.where(forward * backward > 0, smaller, torch.zeros_like(smaller))
+
+        slope_x, slope_y = minmod(heights[..., 0], heights[..., 1]), minmod(heights[..., 2], heights[..., 3])
         normal = torch.stack([-slope_x, -slope_y, torch.ones_like(slope_x)], dim=-1)
         return normal / torch.linalg.vector_norm(normal, dim=-1, keepdim=True)
 
