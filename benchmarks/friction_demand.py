@@ -6,8 +6,10 @@
 Runs the nominal robot by default (μ = 1 at every foot–terrain contact), so the ratios are what
 the gait uses when nothing slides; the share above μ = 0.5 … 0.9 is the share of stance contacts
 that would need more friction than our friction factor × μ leaves them
-(:mod:`perceptive_biped.evaluation.contact_friction`). Prints a table on stderr and one JSON
-object (a list of per-terrain results) on stdout.
+(:mod:`perceptive_biped.evaluation.contact_friction`). Beside them it reports what the
+``friction_demand`` reward term sees at the same steps: its ratio percentiles and its charge per
+step at weight 1. Prints a table on stderr and one JSON object (a list of per-terrain results) on
+stdout.
 """
 
 from __future__ import annotations
@@ -43,13 +45,16 @@ def main() -> None:
     ]
     levels = [f"{mu:g}" for mu in DEFAULT_FRICTION_LEVELS]
     print(f"{policy.name}, {args.dynamics} dynamics, c = {args.difficulty:g}; share of stance contacts with |F_t|/F_n above μ", file=sys.stderr)
-    print(f"{'terrain':>16} samples success median   p90  " + " ".join(f"{mu:>5}" for mu in levels), file=sys.stderr)
+    print(f"{'terrain':>16} samples success median   p90  " + " ".join(f"{mu:>5}" for mu in levels) + "  reward: median   p90 charge/step", file=sys.stderr)
     for result in results:
         percentiles = result["ratio_percentiles"] or {"50": float("nan"), "90": float("nan")}
         shares = " ".join(f"{100 * (result['share_above'][mu] or 0.0):4.1f}%" for mu in levels)
+        estimate = result["reward_estimate"]
+        estimated = estimate["ratio_percentiles"] or {"50": float("nan"), "90": float("nan")}
+        charge = float("nan") if estimate["charge_per_step"] is None else estimate["charge_per_step"]
         print(
             f"{result['terrain']:>16} {result['stance_samples']:7d} {100 * result['success_rate']:6.0f}% "
-            f"{percentiles['50']:6.3f} {percentiles['90']:5.3f}  {shares}",
+            f"{percentiles['50']:6.3f} {percentiles['90']:5.3f}  {shares}  {estimated['50']:14.3f} {estimated['90']:5.3f} {charge:11.3f}",
             file=sys.stderr,
         )
     print(json.dumps(results))

@@ -77,6 +77,12 @@ def test_friction_demand_repeats_with_the_seed_and_counts_shares_consistently():
     assert shares == sorted(shares, reverse=True)  # more friction, fewer contacts asking for more
     assert 0.0 <= first["force_weighted_mean_ratio"] <= 1.0 + 1e-6  # nominal μ = 1 caps every ratio
     assert first["ratio_percentiles"]["50"] <= first["ratio_percentiles"]["90"] <= first["ratio_percentiles"]["99"] <= 1.0 + 1e-6
+    # the reward's estimate: each foot's net force about the flat field's normal, the same normal as
+    # MuJoCo's contacts there, so |ΣF_t| / ΣF_n ≤ max over the contacts of |F_t| / F_n ≤ μ = 1
+    estimate = first["reward_estimate"]
+    assert estimate["loaded_foot_samples"] > 0 and estimate["friction_demand_free"] == 0.35
+    assert estimate["ratio_percentiles"]["50"] <= estimate["ratio_percentiles"]["99"] <= 1.0 + 1e-6
+    assert 0.0 <= estimate["charge_per_step"] <= 2 * (1.0 - 0.35)
     with pytest.raises(ValueError, match="unknown terrain 'ice'"):
         friction_demand(policy, "ice", 1.0)
     with pytest.raises(ValueError, match=r"difficulty must lie in \[0, 1\], got 1.5"):
@@ -94,4 +100,5 @@ def test_the_benchmark_script_prints_one_json_list():
     )
     results = json.loads(done.stdout)
     assert [result["terrain"] for result in results] == ["flat", "hills"]
-    assert "share of stance contacts" in done.stderr and "hills" in done.stderr
+    assert "share of stance contacts" in done.stderr and "hills" in done.stderr and "charge/step" in done.stderr
+    assert results[1]["reward_estimate"]["charge_per_step"] >= 0.0

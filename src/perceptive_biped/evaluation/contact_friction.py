@@ -18,6 +18,7 @@ import time
 
 import mujoco
 import numpy as np
+import torch
 
 from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
@@ -79,7 +80,11 @@ def friction_demand(
     once per policy step (40 Hz). Contacts with a normal force of at least ``min_normal_n`` [N] are
     stance samples. Returns their count, the percentiles (50, 90, 99) of |F_t| / F_n, the
     force-weighted mean ratio, per μ in ``friction_levels`` the share of samples whose ratio
-    exceeds μ, the success rate (no fall in the episode) and the wall time [s]."""
+    exceeds μ, the success rate (no fall in the episode) and the wall time [s]. ``reward_estimate``
+    is what the ``friction_demand`` reward term sees at the same steps: the percentiles of
+    :meth:`~perceptive_biped.env.cassie_env.CassieEnv.foot_friction_ratio` at loaded feet (each
+    foot's net force about the height field's normal) and the term's mean value per env step at
+    weight 1 and the env's ``friction_demand_free``."""
     if terrain not in TERRAIN_TYPES:
         raise ValueError(f"unknown terrain {terrain!r}; allowed: {TERRAIN_TYPES}")
     if not (np.isfinite(difficulty) and 0.0 <= difficulty <= 1.0):
@@ -93,9 +98,10 @@ def friction_demand(
     randomize, ranges = experiments.randomization_for(dynamics)
     start = time.perf_counter()
     env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges))
-    normals, ratios = [], []
+    normals, ratios, estimates = [], [], []
 
     def read_stance(env, standing: np.ndarray) -> None:
+        estimates.append(env.foot_friction_ratio()[torch.as_tensor(standing, dtype=torch.long)].cpu().numpy())
         for env_id in standing:
             contacts = foot_contact_forces(env, int(env_id))
             stance = contacts["normal_n"] >= min_normal_n
@@ -107,6 +113,9 @@ def friction_demand(
     normal = np.concatenate(normals) if normals else np.zeros(0)
     ratio = np.concatenate(ratios) if ratios else np.zeros(0)
     samples = int(ratio.size)
+    estimate = np.concatenate(estimates) if estimates else np.zeros((0, 2))
+    loaded = estimate[estimate > 0]
+    free_share = env.config.rewards.friction_demand_free
     return {
         "policy": policy.name,
         "terrain": terrain,
@@ -119,6 +128,12 @@ def friction_demand(
         "ratio_percentiles": {str(q): float(np.percentile(ratio, q)) for q in (50, 90, 99)} if samples else None,
         "force_weighted_mean_ratio": float((ratio * normal).sum() / normal.sum()) if samples else None,
         "share_above": {f"{mu:g}": float((ratio > mu).mean()) if samples else None for mu in friction_levels},
+        "reward_estimate": {
+            "loaded_foot_samples": int(loaded.size),
+            "ratio_percentiles": {str(q): float(np.percentile(loaded, q)) for q in (50, 90, 99)} if loaded.size else None,
+            "friction_demand_free": float(free_share),
+            "charge_per_step": float(np.clip(estimate - free_share, 0.0, 1.0).sum(-1).mean()) if len(estimate) else None,
+        },
         "success_rate": float(results.success.mean()),
         "wall_s": round(time.perf_counter() - start, 1),
     }
