@@ -88,7 +88,7 @@ def contact_friction_ratio(force: torch.Tensor, normal: torch.Tensor, min_normal
     F_n ≤ ``min_normal_n`` [N] (a foot in the air or barely touching, whose ratio is noise).
 
     With the foot's net contact force this is what a single contact carrying it would need: a
-    foot sliding under friction μ sits at μ, a foot that stands needs the ratio or more.
+    foot sliding under friction μ sits at μ, and a foot stands only where μ is at least its ratio.
     """
     normal_force = (force * normal).sum(-1)
     tangential = torch.linalg.vector_norm(force - normal_force[..., None] * normal, dim=-1)
