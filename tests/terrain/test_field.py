@@ -75,4 +75,4 @@ def test_normal_at_stays_level_on_a_tile_top_next_to_its_edge():
     point = np.array([0.3, 0.4])
     slope = np.array([0.4 * np.cos(2.0 * point[0]) * np.cos(1.5 * point[1]), -0.3 * np.sin(2.0 * point[0]) * np.sin(1.5 * point[1])])
     expected = np.array([*-slope, 1.0]) / np.linalg.norm([*-slope, 1.0])
-    np.testing.assert_allclose(field.normal_at(torch.tensor([[point]], dtype=torch.float32))[0, 0].numpy(), expected, atol=0.02)
+    np.testing.assert_allclose(field.normal_at(torch.tensor(point[None, None], dtype=torch.float32))[0, 0].numpy(), expected, atol=0.02)
