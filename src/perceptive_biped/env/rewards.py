@@ -264,11 +264,17 @@ def heading(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     return torch.exp(-((x.heading_error / cfg.heading_scale_rad) ** 2))
 
 
+def friction_excess(friction_ratio: torch.Tensor, free_share: float) -> torch.Tensor:
+    """Σ_f clip(μ_f − μ_free, 0, 1) over the last axis (feet): how much more friction than
+    ``free_share`` the contacts ask for, each foot's share capped at 1 (dimensionless)."""
+    return torch.clamp(friction_ratio - free_share, 0.0, 1.0).sum(-1)
+
+
 def friction_demand(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """−Σ_f clip(μ_f − μ_free, 0, 1), μ_f the friction coefficient foot f's contact asks for
     (``friction_ratio``) and μ_free ``friction_demand_free``: stance forces that would slide on a
     more slippery surface cost in proportion to how much more friction they need."""
-    return -torch.clamp(x.friction_ratio - cfg.friction_demand_free, 0.0, 1.0).sum(-1)
+    return -friction_excess(x.friction_ratio, cfg.friction_demand_free)
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {

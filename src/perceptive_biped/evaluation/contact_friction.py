@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 import torch
 
+from perceptive_biped.env.rewards import friction_excess
 from perceptive_biped.evaluation import experiments
 from perceptive_biped.evaluation.episodes import run_episodes
 from perceptive_biped.evaluation.policies import EvalPolicy
@@ -98,10 +99,13 @@ def friction_demand(
     randomize, ranges = experiments.randomization_for(dynamics)
     start = time.perf_counter()
     env = experiments._env_for(policy, episodes, seed, sim=experiments.SimChoice(threads=threads, randomize=randomize, randomization=ranges))
-    normals, ratios, estimates = [], [], []
+    normals, ratios, estimates, charges = [], [], [], []
+    free_share = env.config.rewards.friction_demand_free
 
     def read_stance(env, standing: np.ndarray) -> None:
-        estimates.append(env.foot_friction_ratio()[torch.as_tensor(standing, dtype=torch.long)].cpu().numpy())
+        estimate = env.foot_friction_ratio()[torch.as_tensor(standing, dtype=torch.long)]
+        estimates.append(estimate.cpu().numpy())
+        charges.append(friction_excess(estimate, free_share).cpu().numpy())
         for env_id in standing:
             contacts = foot_contact_forces(env, int(env_id))
             stance = contacts["normal_n"] >= min_normal_n
@@ -115,7 +119,7 @@ def friction_demand(
     samples = int(ratio.size)
     estimate = np.concatenate(estimates) if estimates else np.zeros((0, 2))
     loaded = estimate[estimate > 0]
-    free_share = env.config.rewards.friction_demand_free
+    charge = np.concatenate(charges) if charges else np.zeros(0)
     return {
         "policy": policy.name,
         "terrain": terrain,
@@ -132,7 +136,7 @@ def friction_demand(
             "loaded_foot_samples": int(loaded.size),
             "ratio_percentiles": {str(q): float(np.percentile(loaded, q)) for q in (50, 90, 99)} if loaded.size else None,
             "friction_demand_free": float(free_share),
-            "charge_per_step": float(np.clip(estimate - free_share, 0.0, 1.0).sum(-1).mean()) if len(estimate) else None,
+            "charge_per_step": float(charge.mean()) if charge.size else None,
         },
         "success_rate": float(results.success.mean()),
         "wall_s": round(time.perf_counter() - start, 1),
