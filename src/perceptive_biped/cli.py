@@ -552,6 +552,45 @@ def run_walk_check(args: WalkCheckArgs) -> dict:
 
 
 @dataclasses.dataclass
+class RecordGaitArgs:
+    """Record a policy's flat-ground gait (mean motor positions per gait-clock step) as a gait
+    reference for the ``reference_motion`` reward term, optionally played backward in time."""
+
+    policy: Path
+    """Policy checkpoint directory."""
+    out: Path
+    """Where to write the reference (JSON)."""
+    direction: Literal["forward", "backward", "left", "right"] = "forward"
+    """The constant walking command's direction."""
+    speed: float = 1.0
+    """The command's speed [m/s]."""
+    episodes: int = 50
+    """Seeded, domain-randomised episodes to average over (one per env)."""
+    seed: int = 0
+    """Env seed."""
+    settle_steps: int = 56
+    """Policy steps left out at each episode's start (56 = 1.4 s, two gait periods)."""
+    time_reversed: bool = False
+    """Write the gait played backward in time, under the negated command (a forward gait becomes a
+    backward one)."""
+
+
+def run_record_gait(args: RecordGaitArgs) -> dict:
+    """Record, write and print a summary as JSON."""
+    from perceptive_biped.evaluation.gait_reference import record_gait_reference
+
+    reference, summary = record_gait_reference(
+        args.policy, direction=args.direction, speed_m_s=args.speed, episodes=args.episodes, seed=args.seed, settle_steps=args.settle_steps
+    )
+    if args.time_reversed:
+        reference = reference.time_reversed()
+    reference.save(args.out)
+    result = {"out": str(args.out), "command": list(reference.command), "period_steps": reference.period_steps, "source": reference.source, **summary}
+    print(json.dumps(result, indent=2))
+    return result
+
+
+@dataclasses.dataclass
 class EvaluateArgs:
     """Run the paper's experiments on one or more policies and write JSON, CSV, figures (and a report)."""
 
@@ -751,11 +790,11 @@ def main() -> None:
         run_train(sys.argv[2:])
         return
     args = tyro.extras.subcommand_cli_from_dict(
-        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "release": ReleaseArgs, "walk-check": WalkCheckArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "report": ReportArgs, "play": PlayArgs, "curves": CurvesArgs},
+        {"demo": DemoArgs, "info": InfoArgs, "terrain-preview": TerrainPreviewArgs, "export": ExportArgs, "release": ReleaseArgs, "walk-check": WalkCheckArgs, "record-gait": RecordGaitArgs, "collect": CollectArgs, "evaluate": EvaluateArgs, "report": ReportArgs, "play": PlayArgs, "curves": CurvesArgs},
         prog="perceptive-biped",
         description="Perceptive bipedal locomotion for Cassie. Training: `perceptive-biped train teacher|baseline|student --help`.",
     )
-    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, ReleaseArgs: run_release, WalkCheckArgs: run_walk_check, CollectArgs: run_collect, EvaluateArgs: run_evaluate, ReportArgs: run_report, PlayArgs: run_play, CurvesArgs: run_curves}
+    handlers = {DemoArgs: run_demo, InfoArgs: run_info, TerrainPreviewArgs: run_terrain_preview, ExportArgs: run_export, ReleaseArgs: run_release, WalkCheckArgs: run_walk_check, RecordGaitArgs: run_record_gait, CollectArgs: run_collect, EvaluateArgs: run_evaluate, ReportArgs: run_report, PlayArgs: run_play, CurvesArgs: run_curves}
     from perceptive_biped.training.checkpoint import CheckpointError
 
     try:

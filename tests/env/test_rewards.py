@@ -1,5 +1,6 @@
 """Each reward term on hand-built states against the paper's formulas, computed with math."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -277,3 +278,48 @@ def test_friction_demand_charges_each_foot_for_the_friction_it_needs_beyond_the_
     )
     with pytest.raises(ValueError, match="friction_demand_free"):
         RewardConfig(friction_demand_free=-0.1)
+
+
+def reference_inputs(command, motor_pos, reference_motor_pos, direction=(-1.0, 0.0)) -> RewardInputs:
+    return dataclasses.replace(
+        make_inputs(command=[command]),
+        motor_pos=torch.tensor([motor_pos], dtype=torch.float32),
+        reference_motor_pos=torch.tensor([reference_motor_pos], dtype=torch.float32),
+        reference_direction=torch.tensor(direction, dtype=torch.float32),
+    )
+
+
+@pytest.mark.parametrize(
+    "command, expected_gate",
+    [
+        ([-0.5, 0.0, 0.0], 1.0),  # along the reference
+        ([-0.5, 0.25, 0.3], 1.0),  # 27° off it, turning
+        ([-0.3, 0.29, 0.0], 1.0),  # 44° off
+        ([-0.3, 0.31, 0.0], 0.0),  # just past 45°
+        ([0.0, -1.0, 0.0], 0.0),  # sideways
+        ([1.0, 0.0, 0.0], 0.0),  # forward, against a backward reference
+        ([0.0, 0.0, 1.0], 0.0),  # turning in place: no walking command
+    ],
+)
+def test_reference_motion_is_a_gaussian_of_the_rms_motor_error_gated_by_the_command(command, expected_gate):
+    reference = [0.1 * j for j in range(10)]
+    # errors of 0.1 rad on four motors and 0.3 rad on one: mean square 0.013 rad²
+    motor = list(reference)
+    for j in (0, 2, 4, 6):
+        motor[j] += 0.1
+    motor[9] -= 0.3
+    mean_square = (4 * 0.1**2 + 0.3**2) / 10
+    config = RewardConfig(reference_motion=1.0, reference_motion_file="any", reference_motion_scale_rad=0.15)
+    value = float(REWARD_TERMS["reference_motion"](reference_inputs(command, motor, reference), config)[0])
+    assert value == pytest.approx(expected_gate * math.exp(-mean_square / 0.15**2), rel=1e-5)
+    exact = float(REWARD_TERMS["reference_motion"](reference_inputs(command, reference, reference), config)[0])
+    assert exact == pytest.approx(expected_gate)
+
+
+def test_reference_motion_pays_nothing_without_a_reference_and_needs_a_file_to_be_weighted():
+    assert term("reference_motion", command=[[-1.0, 0.0, 0.0]]) == 0.0
+    assert RewardConfig().reference_motion == 0.0
+    with pytest.raises(ValueError, match="reference_motion_file is unset"):
+        RewardConfig(reference_motion=0.5)
+    with pytest.raises(ValueError, match="reference_motion_scale_rad"):
+        RewardConfig(reference_motion_scale_rad=0.0)

@@ -33,6 +33,7 @@ from perceptive_biped.env import gait
 from perceptive_biped.env.commands import COMMAND_KINDS, command_kind, sample_commands
 from perceptive_biped.env.config import EnvConfig
 from perceptive_biped.env.randomization import sample_parameters
+from perceptive_biped.env.reference import GaitReference, load_reference
 from perceptive_biped.env.rewards import RewardInputs, compute_rewards, contact_friction_ratio
 from perceptive_biped.env.rotations import heading_frame_quat, roll_pitch_from_quat, rotate_into_heading, wrap_angle, yaw_from_quat
 from perceptive_biped.robot.cassie import ACTION_SCALE_RAD, NEUTRAL_TARGETS_RAD, SIDES, CassieModel
@@ -180,6 +181,13 @@ class CassieEnv:
         self._home_qpos = self.cassie.home_qpos.copy()
         self._home_ctrl = self.cassie.model.key("home").ctrl.copy()
         self._home_foot_offset = as_float(self.cassie.home_foot_offsets_m)
+        self.gait_reference: GaitReference | None = None
+        """The ``reference_motion`` term's gait reference (``RewardConfig.reference_motion_file``), or None."""
+        self._reference_motor_pos = self._reference_direction = None
+        if config.rewards.reference_motion_file:
+            self.gait_reference = self._load_gait_reference(config)
+            self._reference_motor_pos = as_float(self.gait_reference.motor_pos_rad)
+            self._reference_direction = as_float(self.gait_reference.direction)
 
         n, dev = self.num_envs, self.device
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
@@ -277,6 +285,9 @@ class CassieEnv:
             stance_s=cfg.stance_ratio * cfg.gait_period_steps * self.policy_dt_s,
             heading_error=wrap_angle(state.yaw - self.heading_target),
             friction_ratio=self.foot_friction_ratio(),
+            motor_pos=state.motor_pos,
+            reference_motor_pos=None if self._reference_motor_pos is None else self._reference_motor_pos[phase],
+            reference_direction=self._reference_direction,
         )
         self.foot_anchor = torch.where(in_contact[..., None], state.foot_pos, self.foot_anchor)
         rewards, terms = compute_rewards(inputs, cfg.rewards, self.gait_clock_factor)
@@ -379,6 +390,19 @@ class CassieEnv:
             bad = torch.nonzero(~finite).flatten().tolist()
             raise ValueError(f"actions contain NaN or inf for envs {bad[:10]}{'...' if len(bad) > 10 else ''}")
         return actions
+
+    @staticmethod
+    def _load_gait_reference(config: EnvConfig) -> GaitReference:
+        """The configured gait reference, checked against this env's gait clock."""
+        reference = load_reference(config.rewards.reference_motion_file)
+        period = config.gait_period_steps
+        stance = int(round(config.stance_ratio * period))
+        if (reference.period_steps, reference.stance_steps) != (period, stance):
+            raise ValueError(
+                f"gait reference {config.rewards.reference_motion_file!r} has a {reference.period_steps}-step period with "
+                f"{reference.stance_steps} stance steps; this env's clock has {period} and {stance}"
+            )
+        return reference
 
     def _read_state(self) -> CassieState:
         v = self._views

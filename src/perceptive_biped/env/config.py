@@ -165,6 +165,13 @@ class RewardConfig:
     # (docs/measurements/evaluation_dynamics/, docs/measurements/friction_demand_reward/)
     friction_demand: float = 0.0
     friction_demand_free: float = 0.35
+    # not in the paper or the reference (weight 0): pays matching a recorded gait's motor positions
+    # at each clock step while the command points the reference's way. Sessions 21-26 shaped the
+    # reward five ways without our policies ever stepping backward; a forward gait played backward
+    # in time shows them that step (env/reference.py, docs/measurements/command_mix/)
+    reference_motion: float = 0.0
+    reference_motion_scale_rad: float = 0.15
+    reference_motion_file: str | None = None
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
     foot_force_scale_n: float = 300.0
@@ -195,6 +202,7 @@ class RewardConfig:
         "pelvis_height",
         "heading",
         "friction_demand",
+        "reference_motion",
     )
 
     def __post_init__(self) -> None:
@@ -202,11 +210,16 @@ class RewardConfig:
             value = getattr(self, name)
             if not math.isfinite(value):
                 raise ValueError(f"RewardConfig.{name} must be finite, got {value!r}")
-        for name in ("contact_threshold_n", "foot_force_scale_n", "foot_speed_scale_m_s", "pelvis_height_target_m", "pelvis_height_scale_m", "heading_scale_rad"):
+        for name in ("contact_threshold_n", "foot_force_scale_n", "foot_speed_scale_m_s", "pelvis_height_target_m", "pelvis_height_scale_m", "heading_scale_rad", "reference_motion_scale_rad"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RewardConfig.{name} must be > 0, got {getattr(self, name)!r}")
         _check_range("RewardConfig", "airtime_target_s", self.airtime_target_s, 0.0, 10.0)
         _check_range("RewardConfig", "friction_demand_free", self.friction_demand_free, 0.0, 10.0)
+        if self.reference_motion != 0.0 and not self.reference_motion_file:
+            raise ValueError(
+                f"RewardConfig.reference_motion is {self.reference_motion!r} but reference_motion_file is unset: "
+                "name a gait reference (perceptive-biped record-gait writes one)"
+            )
 
     def weights(self) -> dict[str, float]:
         """Term name → weight."""

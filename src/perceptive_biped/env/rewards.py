@@ -52,6 +52,10 @@ class RewardInputs:
         friction_ratio: per foot, the friction coefficient its contact asks for, |F_t| / F_n of the
             terrain's net force on it about the terrain normal under it, 0 off the ground (N, 2)
             (:func:`contact_friction_ratio`).
+        motor_pos: motor positions (N, 10) [rad], ``MOTOR_NAMES`` order.
+        reference_motor_pos: the gait reference's motor positions at this step's clock phase
+            (N, 10) [rad], or None without a reference (``reference_motion`` then pays 0).
+        reference_direction: the reference command's unit (v_x, v_y) direction (2,), heading frame.
     """
 
     base_lin_vel: torch.Tensor
@@ -80,6 +84,9 @@ class RewardInputs:
     stance_s: float
     heading_error: torch.Tensor
     friction_ratio: torch.Tensor
+    motor_pos: torch.Tensor | None = None
+    reference_motor_pos: torch.Tensor | None = None
+    reference_direction: torch.Tensor | None = None
 
 
 def contact_friction_ratio(force: torch.Tensor, normal: torch.Tensor, min_normal_n: float) -> torch.Tensor:
@@ -275,6 +282,28 @@ def friction_demand(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     (``friction_ratio``) and μ_free ``friction_demand_free``: stance forces that would slide on a
     more slippery surface cost in proportion to how much more friction they need."""
     return -friction_excess(x.friction_ratio, cfg.friction_demand_free)
+
+
+REFERENCE_COMMAND_COS = math.cos(math.radians(45.0))
+"""``reference_motion`` pays only while the walking command is within 45° of the reference's."""
+
+
+def reference_motion(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """exp(−mean_j (q_j − q_ref,j(φ))² / σ²) while the command points the reference's way, else 0.
+
+    q are the 10 motor positions [rad], q_ref(φ) the gait reference's at this step's clock phase φ
+    and σ ``reference_motion_scale_rad`` [rad]: 1 on the reference, e⁻¹ at an RMS error of σ. The
+    gate is a walking command c_xy within 45° of the reference direction d (c·d ≥ ‖c‖ cos 45°),
+    so a backward reference shapes backward walking and nothing else.
+    """
+    if x.reference_motor_pos is None or x.motor_pos is None or x.reference_direction is None:
+        return torch.zeros_like(x.roll)
+    command = x.command[:, :2]
+    speed = torch.linalg.vector_norm(command, dim=-1)
+    along = command @ x.reference_direction.to(command.dtype)
+    gate = (speed > 0) & (along >= REFERENCE_COMMAND_COS * speed)
+    squared = ((x.motor_pos - x.reference_motor_pos) ** 2).mean(-1)
+    return torch.exp(-squared / cfg.reference_motion_scale_rad**2) * gate
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardConfig], torch.Tensor]] = {
