@@ -429,7 +429,7 @@ def test_reference_motion_pays_the_reference_row_of_each_steps_clock_phase_again
         _, reward, done, _ = env.step(0.3 * torch.randn(4, 10, generator=generator))
         assert not done.any()
         error = env.physics.qpos[:, motor_qpos] - reference.motor_pos_rad[step % reference.period_steps]
-        expected = paid * np.exp(-(error**2).mean(-1) / 0.15**2)
+        expected = paid * np.exp(-(error**2).mean(-1) / 0.3**2)
         np.testing.assert_allclose(reward.numpy(), expected, atol=1e-5)
     assert reward[0] > 1e-3  # the random actions stay close enough to the reference to test something
 

@@ -170,7 +170,7 @@ class RewardConfig:
     # reward five ways without our policies ever stepping backward; a forward gait played backward
     # in time shows them that step (env/reference.py, docs/measurements/command_mix/)
     reference_motion: float = 0.0
-    reference_motion_scale_rad: float = 0.15
+    reference_motion_scale_rad: float = 0.3
     reference_motion_file: str | None = None
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
