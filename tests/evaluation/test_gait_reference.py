@@ -6,8 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perceptive_biped.env.cassie_env import CassieEnv
-from perceptive_biped.evaluation.episodes import evaluation_env_config, run_episodes
+from perceptive_biped.evaluation.episodes import run_episodes, walk_check_env
 from perceptive_biped.evaluation.gait_reference import record_gait_reference
 from perceptive_biped.evaluation.policies import load_eval_policy
 
@@ -19,7 +18,7 @@ def test_the_reference_is_the_mean_motor_position_of_the_standing_episodes_at_ea
 
     # the same seeded episodes, every step's motor positions kept, averaged by a plain loop
     policy = load_eval_policy(SHIPPED)
-    env = CassieEnv(evaluation_env_config(3, 4, policy.groups, randomize=True, pd_target_margin_rad=policy.pd_target_margin_rad), auto_reset=False)
+    env = walk_check_env(policy, 3, 4)
     kept: list[tuple[int, np.ndarray]] = []
     step = [0]
 

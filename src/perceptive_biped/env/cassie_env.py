@@ -396,7 +396,7 @@ class CassieEnv:
         """The configured gait reference, checked against this env's gait clock."""
         reference = load_reference(config.rewards.reference_motion_file)
         period = config.gait_period_steps
-        stance = int(round(config.stance_ratio * period))
+        stance = gait.stance_steps(period, config.stance_ratio)
         if (reference.period_steps, reference.stance_steps) != (period, stance):
             raise ValueError(
                 f"gait reference {config.rewards.reference_motion_file!r} has a {reference.period_steps}-step period with "

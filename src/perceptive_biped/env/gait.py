@@ -17,12 +17,17 @@ def circular_gaussian_smooth(values: np.ndarray, sigma: float, truncate: float =
     return sum(w * np.roll(values, -k) for k, w in zip(offsets, kernel))
 
 
+def stance_steps(period_steps: int, stance_ratio: float) -> int:
+    """Policy steps of each foot's stance per gait period: round(stance_ratio · period_steps)."""
+    return int(round(stance_ratio * period_steps))
+
+
 def foot_force_clock(period_steps: int, stance_ratio: float) -> np.ndarray:
     """Foot-force clocks k_frc (2, period): ≈0 in stance, ≈−1 in swing; left foot first.
 
     The right foot's clock is the left's shifted by half a period.
     """
-    stance = int(round(stance_ratio * period_steps))
+    stance = stance_steps(period_steps, stance_ratio)
     base = np.concatenate([np.zeros(stance), -np.ones(period_steps - stance)])
     left = circular_gaussian_smooth(base, CLOCK_SMOOTHING_SIGMA)
     return np.stack([left, np.roll(left, period_steps // 2)])

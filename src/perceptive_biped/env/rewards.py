@@ -55,7 +55,8 @@ class RewardInputs:
         motor_pos: motor positions (N, 10) [rad], ``MOTOR_NAMES`` order.
         reference_motor_pos: the gait reference's motor positions at this step's clock phase
             (N, 10) [rad], or None without a reference (``reference_motion`` then pays 0).
-        reference_direction: the reference command's unit (v_x, v_y) direction (2,), heading frame.
+        reference_direction: the reference command's unit (v_x, v_y) direction (2,), heading frame;
+            given, with ``motor_pos``, whenever ``reference_motor_pos`` is.
     """
 
     base_lin_vel: torch.Tensor
@@ -296,11 +297,11 @@ def reference_motion(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     gate is a walking command c_xy within 45° of the reference direction d (c·d ≥ ‖c‖ cos 45°),
     so a backward reference shapes backward walking and nothing else.
     """
-    if x.reference_motor_pos is None or x.motor_pos is None or x.reference_direction is None:
+    if x.reference_motor_pos is None:
         return torch.zeros_like(x.roll)
     command = x.command[:, :2]
     speed = torch.linalg.vector_norm(command, dim=-1)
-    along = command @ x.reference_direction.to(command.dtype)
+    along = command @ x.reference_direction
     gate = (speed > 0) & (along >= REFERENCE_COMMAND_COS * speed)
     squared = ((x.motor_pos - x.reference_motor_pos) ** 2).mean(-1)
     return torch.exp(-squared / cfg.reference_motion_scale_rad**2) * gate

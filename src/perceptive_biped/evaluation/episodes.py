@@ -122,6 +122,13 @@ def evaluation_env_config(
     )
 
 
+def walk_check_env(policy, episodes: int, seed: int) -> CassieEnv:
+    """The walk check's env for ``policy`` (an :class:`EvalPolicy`): ``episodes`` seeded,
+    domain-randomised episodes on flat ground at 2 kHz, no auto-reset, the policy's PD target margin."""
+    config = evaluation_env_config(episodes, seed, policy.groups, randomize=True, pd_target_margin_rad=policy.pd_target_margin_rad)
+    return CassieEnv(config, auto_reset=False)
+
+
 def run_episodes(
     policy,
     env: CassieEnv,
@@ -301,7 +308,7 @@ def flat_walk_check(
 
     def check(name: str) -> dict:
         # a fresh env per direction: every direction sees the same seeded randomisation draws
-        env = CassieEnv(evaluation_env_config(episodes, seed, policy.groups, randomize=True, pd_target_margin_rad=policy.pd_target_margin_rad), auto_reset=False)
+        env = walk_check_env(policy, episodes, seed)
         unit = WALK_CHECK_COMMANDS[name]
         command = tuple(speed * component for component in unit)
         profile = np.tile(command, (env.max_episode_length, 1))

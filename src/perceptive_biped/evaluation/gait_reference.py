@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from perceptive_biped.env import gait
 from perceptive_biped.env.cassie_env import CassieEnv
 from perceptive_biped.env.reference import GaitReference
-from perceptive_biped.evaluation.episodes import WALK_CHECK_COMMANDS, evaluation_env_config, run_episodes
+from perceptive_biped.evaluation.episodes import WALK_CHECK_COMMANDS, run_episodes, walk_check_env
 
 WALKING_DIRECTIONS = tuple(name for name, (v_x, v_y, _) in WALK_CHECK_COMMANDS.items() if (v_x, v_y) != (0.0, 0.0))
 """The walk check's directions that walk (a reference needs a non-zero (v_x, v_y))."""
@@ -44,12 +45,8 @@ def record_gait_reference(
     if settle_steps < 0:
         raise ValueError(f"settle_steps must be ≥ 0, got {settle_steps!r}")
     policy = load_eval_policy(checkpoint)
-    env = CassieEnv(
-        evaluation_env_config(episodes, seed, policy.groups, randomize=True, pd_target_margin_rad=policy.pd_target_margin_rad),
-        auto_reset=False,
-    )
+    env = walk_check_env(policy, episodes, seed)
     period = env.config.gait_period_steps
-    stance_steps = int(round(env.config.stance_ratio * period))
     if settle_steps >= env.max_episode_length:
         raise ValueError(f"settle_steps {settle_steps} leaves nothing of a {env.max_episode_length}-step episode")
     unit = WALK_CHECK_COMMANDS[direction]
@@ -73,7 +70,7 @@ def record_gait_reference(
     reference = GaitReference(
         motor_pos_rad=sums / counts[:, None],
         command=command,
-        stance_steps=stance_steps,
+        stance_steps=gait.stance_steps(period, env.config.stance_ratio),
         source=f"{checkpoint} walking {direction} at {speed_m_s:g} m/s, {episodes} episodes, seed {seed}, after {settle_steps} steps",
     )
     summary = {
