@@ -554,7 +554,8 @@ def run_walk_check(args: WalkCheckArgs) -> dict:
 @dataclasses.dataclass
 class RecordGaitArgs:
     """Record a policy's flat-ground gait (mean motor positions per gait-clock step) as a gait
-    reference for the ``reference_motion`` reward term, optionally played backward in time."""
+    reference for the ``reference_motion`` reward term, optionally played backward in time or
+    mirrored left to right."""
 
     policy: Path
     """Policy checkpoint directory."""
@@ -573,6 +574,9 @@ class RecordGaitArgs:
     time_reversed: bool = False
     """Write the gait played backward in time, under the negated command (a forward gait becomes a
     backward one)."""
+    mirrored: bool = False
+    """Write the gait mirrored left to right, under the command (v_x, −v_y, −ω_z) (a sidestep to
+    the right becomes one to the left); with --time-reversed, both."""
 
 
 def run_record_gait(args: RecordGaitArgs) -> dict:
@@ -584,6 +588,8 @@ def run_record_gait(args: RecordGaitArgs) -> dict:
     )
     if args.time_reversed:
         reference = reference.time_reversed()
+    if args.mirrored:
+        reference = reference.mirrored()
     reference.save(args.out)
     result = {"out": str(args.out), "command": list(reference.command), "period_steps": reference.period_steps, "source": reference.source, **summary}
     print(json.dumps(result, indent=2))

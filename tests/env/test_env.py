@@ -415,28 +415,43 @@ def test_foot_friction_ratio_is_taken_about_mujocos_contact_normal_on_a_slope():
     assert compared >= 20 and charged > 0.1  # loaded stance feet and real charges, not empty sums
 
 
-def test_reference_motion_pays_the_reference_row_of_each_steps_clock_phase_against_mujocos_motors():
+@pytest.mark.parametrize(
+    "files, paid_by",
+    [
+        # backward and 27° off backward are paid; left, forward and forward-right are not
+        (("backward_reversed_0.5",), ["backward_reversed_0.5", None, None, "backward_reversed_0.5"]),
+        # with lateral gaits the left command is paid by the left one; forward-right is 63° off right
+        (("backward_reversed_0.5", "right_0.5", "left_mirrored_0.5"), ["backward_reversed_0.5", "left_mirrored_0.5", None, "backward_reversed_0.5"]),
+    ],
+)
+def test_reference_motion_pays_the_nearest_references_row_of_each_steps_clock_phase_against_mujocos_motors(files, paid_by):
     from perceptive_biped.env.reference import load_reference
 
-    env, _, _ = four_walking_commands_env(reference_motion=1.0, reference_motion_file="backward_reversed_0.5")
-    env.commands[3] = torch.tensor([-0.4, -0.2, 0.0])  # 27° off the reference's backward direction
-    reference = load_reference("backward_reversed_0.5")
+    env, _, _ = four_walking_commands_env(reference_motion=1.0, reference_motion_files=files)
+    env.commands[3] = torch.tensor([-0.4, -0.2, 0.0])  # 27° off the backward reference's direction
+    references = {name: load_reference(name) for name in files}
     model = env.cassie.model
     motor_qpos = [model.jnt_qposadr[model.actuator(name).trnid[0]] for name in MOTOR_NAMES]
-    paid = np.array([1.0, 0.0, 0.0, 1.0])  # backward and near-backward commands only
     generator = torch.Generator().manual_seed(2)
     for step in range(40):
         _, reward, done, _ = env.step(0.3 * torch.randn(4, 10, generator=generator))
         assert not done.any()
-        error = env.physics.qpos[:, motor_qpos] - reference.motor_pos_rad[step % reference.period_steps]
-        expected = paid * np.exp(-(error**2).mean(-1) / 0.3**2)
-        np.testing.assert_allclose(reward.numpy(), expected, atol=1e-5)
-    assert reward[0] > 1e-3  # the random actions stay close enough to the reference to test something
+        for env_id, name in enumerate(paid_by):
+            if name is None:
+                assert reward[env_id] == 0.0
+                continue
+            reference = references[name].motor_pos_rad[step % references[name].period_steps]
+            error = env.physics.qpos[env_id, motor_qpos] - reference
+            assert float(reward[env_id]) == pytest.approx(np.exp(-(error**2).mean() / 0.3**2), abs=1e-5)
+    paid = [env_id for env_id, name in enumerate(paid_by) if name is not None]
+    assert (reward[paid] > 1e-3).all()  # the random actions stay close enough to each reference to test something
 
 
-def test_a_gait_reference_on_another_clock_is_rejected():
-    rewards = RewardConfig(reference_motion=1.0, reference_motion_file="backward_reversed_0.5")
+def test_a_gait_reference_on_another_clock_or_overlapping_another_is_rejected():
+    rewards = RewardConfig(reference_motion=1.0, reference_motion_files=("backward_reversed_0.5",))
     with pytest.raises(ValueError, match="28-step period with 17 stance steps; this env's clock has 20 and 12"):
         small_env(num_envs=1, rewards=rewards, gait_period_steps=20)
     with pytest.raises(ValueError, match="neither a shipped reference"):
-        small_env(num_envs=1, rewards=dataclasses.replace(rewards, reference_motion_file="no_such_gait"))
+        small_env(num_envs=1, rewards=dataclasses.replace(rewards, reference_motion_files=("no_such_gait",)))
+    with pytest.raises(ValueError, match="'right_0.5' and 'right_0.5' point 0° apart; references must be at least 90° apart"):
+        small_env(num_envs=1, rewards=dataclasses.replace(rewards, reference_motion_files=("right_0.5", "right_0.5")))

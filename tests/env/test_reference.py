@@ -82,3 +82,68 @@ def test_the_shipped_backward_reference_fits_the_default_gait_clock():
     assert reference.period_steps == config.gait_period_steps
     assert reference.stance_steps == round(config.stance_ratio * config.gait_period_steps)
     assert reference.command[0] == pytest.approx(-0.5) and reference.direction == pytest.approx((-1.0, 0.0))
+
+
+def test_mirroring_swaps_the_legs_half_a_period_apart_and_negates_hip_roll_and_yaw():
+    # row φ, motor j holds 100 j + φ, so every entry says which row and motor it came from
+    coded = np.arange(PERIOD, dtype=float)[:, None] + 100.0 * np.arange(len(MOTOR_NAMES))[None, :]
+    original = GaitReference(coded, (0.4, -0.3, 0.2), STANCE, "test")
+    mirrored = original.mirrored()
+    half = PERIOD // 2
+    for phase in range(PERIOD):
+        for joint, sign in enumerate((-1, -1, 1, 1, 1)):
+            assert mirrored.motor_pos_rad[phase, joint] == sign * (100 * (5 + joint) + (phase + half) % PERIOD)
+            assert mirrored.motor_pos_rad[phase, 5 + joint] == sign * (100 * joint + (phase - half) % PERIOD)
+    assert mirrored.command == (0.4, 0.3, -0.2) and mirrored.source.startswith("mirrored")
+    np.testing.assert_array_equal(mirrored.mirrored().motor_pos_rad, coded)
+    # an odd period as well: the legs' half-period shifts differ by one step, and twice is still the identity
+    odd = GaitReference(coded[:27], (1.0, 0.0, 0.0), STANCE, "test")
+    np.testing.assert_array_equal(odd.mirrored().mirrored().motor_pos_rad, coded[:27])
+
+
+def sole_positions_in_pelvis_frame(model, data, home_qpos, motor_qpos, motor_pos) -> np.ndarray:
+    """MuJoCo's sole sites (left, right) relative to the pelvis, in its frame [m], for the home pose
+    with the motor joints at ``motor_pos`` [rad]."""
+    import mujoco
+
+    from perceptive_biped.robot.cassie import FOOT_SITE_NAMES
+
+    data.qpos[:] = home_qpos
+    data.qpos[motor_qpos] = motor_pos
+    mujoco.mj_kinematics(model, data)
+    pelvis = model.body("cassie-pelvis").id
+    soles = np.stack([data.site(name).xpos for name in FOOT_SITE_NAMES])
+    return (soles - data.xpos[pelvis]) @ data.xmat[pelvis].reshape(3, 3)
+
+
+def test_a_mirrored_gait_puts_mujocos_feet_where_the_mirror_image_of_the_original_puts_them():
+    import mujoco
+
+    from perceptive_biped.robot import CassieModel
+
+    cassie = CassieModel()
+    model, data = cassie.model, mujoco.MjData(cassie.model)
+    motor_qpos = [model.jnt_qposadr[model.actuator(name).trnid[0]] for name in MOTOR_NAMES]
+    original = load_reference("right_0.5")
+    mirrored = original.mirrored()
+    half = original.period_steps // 2
+    wrong_signs = []
+    for phase in range(original.period_steps):
+        feet = sole_positions_in_pelvis_frame(model, data, cassie.home_qpos, motor_qpos, original.motor_pos_rad[(phase + half) % original.period_steps])
+        mirrored_feet = sole_positions_in_pelvis_frame(model, data, cassie.home_qpos, motor_qpos, mirrored.motor_pos_rad[phase])
+        # the mirrored left sole is the original right sole reflected through the sagittal plane (y → −y)
+        np.testing.assert_allclose(mirrored_feet[0], feet[1] * [1, -1, 1], atol=1e-9)
+        # and with every sign +1 (no negated roll and yaw) it would not be
+        unsigned = np.concatenate([original.motor_pos_rad[(phase + half) % original.period_steps, 5:], mirrored.motor_pos_rad[phase, 5:]])
+        wrong = sole_positions_in_pelvis_frame(model, data, cassie.home_qpos, motor_qpos, unsigned)
+        wrong_signs.append(np.abs(wrong[0] - feet[1] * [1, -1, 1]).max())
+    assert np.median(wrong_signs) > 0.02  # the gait's hip roll and yaw are large enough for the signs to matter
+
+
+def test_the_shipped_lateral_references_are_mirror_images_on_the_default_clock():
+    right, left = load_reference("right_0.5"), load_reference("left_mirrored_0.5")
+    config = EnvConfig()
+    for reference in (right, left):
+        assert (reference.period_steps, reference.stance_steps) == (config.gait_period_steps, round(config.stance_ratio * config.gait_period_steps))
+    assert right.direction == pytest.approx((0.0, -1.0)) and left.direction == pytest.approx((0.0, 1.0))
+    np.testing.assert_allclose(left.motor_pos_rad, right.mirrored().motor_pos_rad, atol=1e-6)

@@ -285,7 +285,7 @@ def reference_inputs(command, motor_pos, reference_motor_pos, direction=(-1.0, 0
         make_inputs(command=[command]),
         motor_pos=torch.tensor([motor_pos], dtype=torch.float32),
         reference_motor_pos=torch.tensor([reference_motor_pos], dtype=torch.float32),
-        reference_direction=torch.tensor(direction, dtype=torch.float32),
+        reference_direction=torch.tensor([direction], dtype=torch.float32),
     )
 
 
@@ -309,7 +309,7 @@ def test_reference_motion_is_a_gaussian_of_the_rms_motor_error_gated_by_the_comm
         motor[j] += 0.1
     motor[9] -= 0.3
     mean_square = (4 * 0.1**2 + 0.3**2) / 10
-    config = RewardConfig(reference_motion=1.0, reference_motion_file="any", reference_motion_scale_rad=0.15)
+    config = RewardConfig(reference_motion=1.0, reference_motion_files=("any",), reference_motion_scale_rad=0.15)
     value = float(REWARD_TERMS["reference_motion"](reference_inputs(command, motor, reference), config)[0])
     assert value == pytest.approx(expected_gate * math.exp(-mean_square / 0.15**2), rel=1e-5)
     exact = float(REWARD_TERMS["reference_motion"](reference_inputs(command, reference, reference), config)[0])
@@ -319,7 +319,25 @@ def test_reference_motion_is_a_gaussian_of_the_rms_motor_error_gated_by_the_comm
 def test_reference_motion_pays_nothing_without_a_reference_and_needs_a_file_to_be_weighted():
     assert term("reference_motion", command=[[-1.0, 0.0, 0.0]]) == 0.0
     assert RewardConfig().reference_motion == 0.0
-    with pytest.raises(ValueError, match="reference_motion_file is unset"):
+    with pytest.raises(ValueError, match="reference_motion_files is empty"):
         RewardConfig(reference_motion=0.5)
+    with pytest.raises(ValueError, match="tuple of non-empty names"):
+        RewardConfig(reference_motion_files="backward_reversed_0.5")  # a bare string would read as one file per letter
+    with pytest.raises(ValueError, match="tuple of non-empty names"):
+        RewardConfig(reference_motion_files=("backward_reversed_0.5", ""))
+
+
+def test_saved_configs_with_the_single_reference_key_load_as_a_one_reference_tuple():
+    from perceptive_biped.training.config import from_dict, to_dict
+
+    saved = to_dict(RewardConfig())  # as sessions 53-56 wrote it: one reference name, or None
+    del saved["reference_motion_files"]
+    weighted = saved | {"reference_motion": 1.0}
+    assert from_dict(RewardConfig, weighted | {"reference_motion_file": "backward_reversed_0.5"}).reference_motion_files == ("backward_reversed_0.5",)
+    assert from_dict(RewardConfig, saved | {"reference_motion_file": None}).reference_motion_files == ()
+    with pytest.raises(ValueError, match="both reference_motion_file and reference_motion_files"):
+        from_dict(RewardConfig, to_dict(RewardConfig()) | {"reference_motion_file": "x"})
+    with pytest.raises(ValueError, match="reference_motion_files is empty"):
+        from_dict(RewardConfig, weighted | {"reference_motion_file": None})
     with pytest.raises(ValueError, match="reference_motion_scale_rad"):
         RewardConfig(reference_motion_scale_rad=0.0)

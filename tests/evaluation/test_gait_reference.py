@@ -59,3 +59,9 @@ def test_record_gait_cli_writes_the_time_reversed_reference(tmp_path, capsys):
     reference = load_reference(str(out))
     assert printed["command"] == [-1.0, -0.0, -0.0] == list(reference.command)
     assert reference.source.startswith("time-reversed") and printed["period_steps"] == 28
+
+    mirrored = tmp_path / "back_mirrored.json"
+    run_record_gait(RecordGaitArgs(policy=SHIPPED, out=mirrored, speed=1.0, episodes=1, settle_steps=244, time_reversed=True, mirrored=True))
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["command"] == [-1.0, 0.0, 0.0]
+    np.testing.assert_allclose(load_reference(str(mirrored)).motor_pos_rad, reference.mirrored().motor_pos_rad, atol=1e-6)

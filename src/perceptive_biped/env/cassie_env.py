@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
+import math
 
 import numpy as np
 import torch
@@ -181,13 +183,12 @@ class CassieEnv:
         self._home_qpos = self.cassie.home_qpos.copy()
         self._home_ctrl = self.cassie.model.key("home").ctrl.copy()
         self._home_foot_offset = as_float(self.cassie.home_foot_offsets_m)
-        self.gait_reference: GaitReference | None = None
-        """The ``reference_motion`` term's gait reference (``RewardConfig.reference_motion_file``), or None."""
+        self.gait_references: tuple[GaitReference, ...] = self._load_gait_references(config)
+        """The ``reference_motion`` term's gait references (``RewardConfig.reference_motion_files``)."""
         self._reference_motor_pos = self._reference_direction = None
-        if config.rewards.reference_motion_file:
-            self.gait_reference = self._load_gait_reference(config)
-            self._reference_motor_pos = as_float(self.gait_reference.motor_pos_rad)
-            self._reference_direction = as_float(self.gait_reference.direction)
+        if self.gait_references:
+            self._reference_motor_pos = as_float(np.stack([r.motor_pos_rad for r in self.gait_references]))
+            self._reference_direction = as_float(np.array([r.direction for r in self.gait_references]))
 
         n, dev = self.num_envs, self.device
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
@@ -286,8 +287,7 @@ class CassieEnv:
             heading_error=wrap_angle(state.yaw - self.heading_target),
             friction_ratio=self.foot_friction_ratio(),
             motor_pos=state.motor_pos,
-            reference_motor_pos=None if self._reference_motor_pos is None else self._reference_motor_pos[phase],
-            reference_direction=self._reference_direction,
+            **self._reference_inputs(phase),
         )
         self.foot_anchor = torch.where(in_contact[..., None], state.foot_pos, self.foot_anchor)
         rewards, terms = compute_rewards(inputs, cfg.rewards, self.gait_clock_factor)
@@ -392,17 +392,35 @@ class CassieEnv:
         return actions
 
     @staticmethod
-    def _load_gait_reference(config: EnvConfig) -> GaitReference:
-        """The configured gait reference, checked against this env's gait clock."""
-        reference = load_reference(config.rewards.reference_motion_file)
+    def _load_gait_references(config: EnvConfig) -> tuple[GaitReference, ...]:
+        """The configured gait references, each checked against this env's gait clock, and their
+        directions pairwise at least 90° apart so that their 45° command gates do not overlap."""
         period = config.gait_period_steps
         stance = gait.stance_steps(period, config.stance_ratio)
-        if (reference.period_steps, reference.stance_steps) != (period, stance):
-            raise ValueError(
-                f"gait reference {config.rewards.reference_motion_file!r} has a {reference.period_steps}-step period with "
-                f"{reference.stance_steps} stance steps; this env's clock has {period} and {stance}"
-            )
-        return reference
+        names = config.rewards.reference_motion_files
+        references = tuple(load_reference(name) for name in names)
+        for name, reference in zip(names, references):
+            if (reference.period_steps, reference.stance_steps) != (period, stance):
+                raise ValueError(
+                    f"gait reference {name!r} has a {reference.period_steps}-step period with "
+                    f"{reference.stance_steps} stance steps; this env's clock has {period} and {stance}"
+                )
+        for (first, first_reference), (second, second_reference) in itertools.combinations(zip(names, references), 2):
+            cosine = float(np.dot(first_reference.direction, second_reference.direction))
+            if cosine > 1e-6:
+                raise ValueError(
+                    f"gait references {first!r} and {second!r} point {math.degrees(math.acos(min(cosine, 1.0))):.0f}° apart; "
+                    "references must be at least 90° apart, so that each command is shaped by at most one"
+                )
+        return references
+
+    def _reference_inputs(self, phase: torch.Tensor) -> dict[str, torch.Tensor | None]:
+        """Per env, the motor positions [rad] at clock step ``phase`` and the unit direction of the
+        gait reference whose direction is nearest the command (``RewardInputs`` fields)."""
+        if self._reference_motor_pos is None:
+            return {"reference_motor_pos": None, "reference_direction": None}
+        nearest = (self.commands[:, :2] @ self._reference_direction.T).argmax(dim=1)
+        return {"reference_motor_pos": self._reference_motor_pos[nearest, phase], "reference_direction": self._reference_direction[nearest]}
 
     def _read_state(self) -> CassieState:
         v = self._views

@@ -166,12 +166,13 @@ class RewardConfig:
     friction_demand: float = 0.0
     friction_demand_free: float = 0.35
     # not in the paper or the reference (weight 0): pays matching a recorded gait's motor positions
-    # at each clock step while the command points the reference's way. Sessions 21-26 shaped the
+    # at each clock step while the command points that gait's way. Sessions 21-26 shaped the
     # reward five ways without our policies ever stepping backward; a forward gait played backward
-    # in time shows them that step (env/reference.py, docs/measurements/command_mix/)
+    # in time shows them that step (env/reference.py, docs/measurements/command_mix/). Several
+    # gaits (backward, left, right) each shape their own commands: the one nearest the command pays
     reference_motion: float = 0.0
     reference_motion_scale_rad: float = 0.3
-    reference_motion_file: str | None = None
+    reference_motion_files: tuple[str, ...] = ()
     contact_threshold_n: float = 10.0
     airtime_target_s: float = 0.5
     foot_force_scale_n: float = 300.0
@@ -215,11 +216,27 @@ class RewardConfig:
                 raise ValueError(f"RewardConfig.{name} must be > 0, got {getattr(self, name)!r}")
         _check_range("RewardConfig", "airtime_target_s", self.airtime_target_s, 0.0, 10.0)
         _check_range("RewardConfig", "friction_demand_free", self.friction_demand_free, 0.0, 10.0)
-        if self.reference_motion != 0.0 and not self.reference_motion_file:
+        if isinstance(self.reference_motion_files, str) or not all(isinstance(f, str) and f for f in self.reference_motion_files):
+            raise ValueError(f"RewardConfig.reference_motion_files must be a tuple of non-empty names or paths, got {self.reference_motion_files!r}")
+        object.__setattr__(self, "reference_motion_files", tuple(self.reference_motion_files))
+        if self.reference_motion != 0.0 and not self.reference_motion_files:
             raise ValueError(
-                f"RewardConfig.reference_motion is {self.reference_motion!r} but reference_motion_file is unset: "
+                f"RewardConfig.reference_motion is {self.reference_motion!r} but reference_motion_files is empty: "
                 "name a gait reference (perceptive-biped record-gait writes one)"
             )
+
+    @staticmethod
+    def migrate_dict(data: dict) -> dict:
+        """A saved reward config with pre-session-57 keys in today's form: the single
+        ``reference_motion_file`` (a name or None) becomes ``reference_motion_files``."""
+        if "reference_motion_file" not in data:
+            return data
+        data = dict(data)
+        single = data.pop("reference_motion_file")
+        if "reference_motion_files" in data:
+            raise ValueError("a reward config has both reference_motion_file and reference_motion_files")
+        data["reference_motion_files"] = [] if single is None else [single]
+        return data
 
     def weights(self) -> dict[str, float]:
         """Term name → weight."""

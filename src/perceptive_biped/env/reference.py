@@ -6,7 +6,8 @@ from a walking policy (``perceptive-biped record-gait``) and may be played backw
 (:meth:`GaitReference.time_reversed`): a forward gait reversed is, kinematically, a backward one.
 Each foot then touches down behind the hip and its stance carries it forward under the pelvis,
 which is the step our policies have not found by themselves
-(docs/measurements/command_mix/, sessions 21–26 and 53).
+(docs/measurements/command_mix/, sessions 21–26 and 53). A gait may also be mirrored left to
+right (:meth:`GaitReference.mirrored`): a sidestep to the right becomes one to the left.
 
 References are small JSON files. Those shipped with the package live in ``data/gait_references``
 and are named without their suffix.
@@ -26,6 +27,10 @@ from perceptive_biped.robot.cassie import MOTOR_NAMES
 REFERENCE_DIR = Path(__file__).resolve().parent.parent / "data" / "gait_references"
 """Where the package's own gait references live (``<name>.json``)."""
 FORMAT_VERSION = 1
+MIRROR_SIGNS_PER_LEG = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
+"""Sign of each leg motor (hip roll, hip yaw, hip pitch, knee, foot) under the robot's left-right
+mirror: the hip roll and yaw joints of the two legs turn about axes mirrored through the sagittal
+plane, so a mirrored pose negates them; pitch, knee and foot axes are normal to that plane."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +91,30 @@ class GaitReference:
             command=tuple(-c for c in self.command),
             stance_steps=self.stance_steps,
             source=f"time-reversed: {self.source}",
+        )
+
+    def mirrored(self) -> GaitReference:
+        """The same gait mirrored through the sagittal plane, on the same clock, under the mirrored
+        command (v_x, −v_y, −ω_z).
+
+        Each leg takes the other leg's motor positions, hip roll and yaw negated
+        (``MIRROR_SIGNS_PER_LEG``), half a period shifted: the right foot's stance starts
+        ``period // 2`` steps after the left's, so the new left leg at phase φ does what the old
+        right leg did at φ + period // 2, and the new right leg what the old left did at
+        φ − period // 2. Mirroring twice gives the gait back.
+        """
+        period, half, leg = self.period_steps, self.period_steps // 2, len(MIRROR_SIGNS_PER_LEG)
+        phases = np.arange(period)
+        left, right = self.motor_pos_rad[:, :leg], self.motor_pos_rad[:, leg:]
+        positions = np.concatenate(
+            [MIRROR_SIGNS_PER_LEG * right[(phases + half) % period], MIRROR_SIGNS_PER_LEG * left[(phases - half) % period]], axis=1
+        )
+        v_x, v_y, yaw_rate = self.command
+        return GaitReference(
+            motor_pos_rad=positions,
+            command=(v_x, -v_y, -yaw_rate),
+            stance_steps=self.stance_steps,
+            source=f"mirrored: {self.source}",
         )
 
     def to_json(self) -> dict:

@@ -53,10 +53,11 @@ class RewardInputs:
             terrain's net force on it about the terrain normal under it, 0 off the ground (N, 2)
             (:func:`contact_friction_ratio`).
         motor_pos: motor positions (N, 10) [rad], ``MOTOR_NAMES`` order.
-        reference_motor_pos: the gait reference's motor positions at this step's clock phase
-            (N, 10) [rad], or None without a reference (``reference_motion`` then pays 0).
-        reference_direction: the reference command's unit (v_x, v_y) direction (2,), heading frame;
-            given, with ``motor_pos``, whenever ``reference_motor_pos`` is.
+        reference_motor_pos: per env, the motor positions of the gait reference nearest its command
+            at this step's clock phase (N, 10) [rad], or None without a reference
+            (``reference_motion`` then pays 0).
+        reference_direction: per env, that reference command's unit (v_x, v_y) direction (N, 2),
+            heading frame; given, with ``motor_pos``, whenever ``reference_motor_pos`` is.
     """
 
     base_lin_vel: torch.Tensor
@@ -295,13 +296,14 @@ def reference_motion(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     q are the 10 motor positions [rad], q_ref(φ) the gait reference's at this step's clock phase φ
     and σ ``reference_motion_scale_rad`` [rad]: 1 on the reference, e⁻¹ at an RMS error of σ. The
     gate is a walking command c_xy within 45° of the reference direction d (c·d ≥ ‖c‖ cos 45°),
-    so a backward reference shapes backward walking and nothing else.
+    so a backward reference shapes backward walking and nothing else. With several references,
+    each env's inputs carry the one nearest its command.
     """
     if x.reference_motor_pos is None:
         return torch.zeros_like(x.roll)
     command = x.command[:, :2]
     speed = torch.linalg.vector_norm(command, dim=-1)
-    along = command @ x.reference_direction
+    along = (command * x.reference_direction).sum(-1)
     gate = (speed > 0) & (along >= REFERENCE_COMMAND_COS * speed)
     squared = ((x.motor_pos - x.reference_motor_pos) ** 2).mean(-1)
     return torch.exp(-squared / cfg.reference_motion_scale_rad**2) * gate

@@ -284,9 +284,14 @@ def json_ready(value: Any) -> Any:
 
 
 def from_dict(cls: type, data: dict) -> Any:
-    """Rebuild a (nested) frozen dataclass config from :func:`to_dict` output, validating it."""
+    """Rebuild a (nested) frozen dataclass config from :func:`to_dict` output, validating it.
+
+    A class with a ``migrate_dict`` static method first rewrites keys that older versions saved."""
     if not isinstance(data, dict):
         raise ValueError(f"expected a mapping for {cls.__name__}, got {type(data).__name__}")
+    migrate = getattr(cls, "migrate_dict", None)
+    if migrate is not None:
+        data = migrate(data)
     hints = typing.get_type_hints(cls)
     fields = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - fields
