@@ -101,41 +101,30 @@ def test_mirroring_swaps_the_legs_half_a_period_apart_and_negates_hip_roll_and_y
     np.testing.assert_array_equal(odd.mirrored().mirrored().motor_pos_rad, coded[:27])
 
 
-def sole_positions_in_pelvis_frame(model, data, home_qpos, motor_qpos, motor_pos) -> np.ndarray:
-    """MuJoCo's sole sites (left, right) relative to the pelvis, in its frame [m], for the home pose
-    with the motor joints at ``motor_pos`` [rad]."""
-    import mujoco
-
-    from perceptive_biped.robot.cassie import FOOT_SITE_NAMES
-
-    data.qpos[:] = home_qpos
-    data.qpos[motor_qpos] = motor_pos
-    mujoco.mj_kinematics(model, data)
-    pelvis = model.body("cassie-pelvis").id
-    soles = np.stack([data.site(name).xpos for name in FOOT_SITE_NAMES])
-    return (soles - data.xpos[pelvis]) @ data.xmat[pelvis].reshape(3, 3)
+def feet_with_motors_at(cassie, motor_pos) -> np.ndarray:
+    """MuJoCo's sole positions (left, right) relative to the pelvis, in its frame [m], for the home
+    pose with the motor joints at ``motor_pos`` [rad]."""
+    qpos = cassie.home_qpos.copy()
+    qpos[cassie.indices.motor_qpos] = motor_pos
+    return cassie.foot_offsets_m(qpos)
 
 
 def test_a_mirrored_gait_puts_mujocos_feet_where_the_mirror_image_of_the_original_puts_them():
-    import mujoco
-
     from perceptive_biped.robot import CassieModel
 
     cassie = CassieModel()
-    model, data = cassie.model, mujoco.MjData(cassie.model)
-    motor_qpos = [model.jnt_qposadr[model.actuator(name).trnid[0]] for name in MOTOR_NAMES]
     original = load_reference("right_0.5")
     mirrored = original.mirrored()
     half = original.period_steps // 2
     wrong_signs = []
     for phase in range(original.period_steps):
-        feet = sole_positions_in_pelvis_frame(model, data, cassie.home_qpos, motor_qpos, original.motor_pos_rad[(phase + half) % original.period_steps])
-        mirrored_feet = sole_positions_in_pelvis_frame(model, data, cassie.home_qpos, motor_qpos, mirrored.motor_pos_rad[phase])
+        feet = feet_with_motors_at(cassie, original.motor_pos_rad[(phase + half) % original.period_steps])
+        mirrored_feet = feet_with_motors_at(cassie, mirrored.motor_pos_rad[phase])
         # the mirrored left sole is the original right sole reflected through the sagittal plane (y → −y)
         np.testing.assert_allclose(mirrored_feet[0], feet[1] * [1, -1, 1], atol=1e-9)
         # and with every sign +1 (no negated roll and yaw) it would not be
         unsigned = np.concatenate([original.motor_pos_rad[(phase + half) % original.period_steps, 5:], mirrored.motor_pos_rad[phase, 5:]])
-        wrong = sole_positions_in_pelvis_frame(model, data, cassie.home_qpos, motor_qpos, unsigned)
+        wrong = feet_with_motors_at(cassie, unsigned)
         wrong_signs.append(np.abs(wrong[0] - feet[1] * [1, -1, 1]).max())
     assert np.median(wrong_signs) > 0.02  # the gait's hip roll and yaw are large enough for the signs to matter
 

@@ -358,8 +358,13 @@ class CassieModel:
     def home_foot_offsets_m(self) -> np.ndarray:
         """Each foot sole's position minus the pelvis's at the home pose, in the pelvis frame (2, 3) [m],
         left then right: where the feet stand under the hips."""
+        return self.foot_offsets_m(self.home_qpos)
+
+    def foot_offsets_m(self, qpos: np.ndarray) -> np.ndarray:
+        """Each foot sole's position minus the pelvis's in the pose ``qpos`` [m, quaternion, rad],
+        in the pelvis frame (2, 3) [m], left then right (MuJoCo's forward kinematics)."""
         data = mujoco.MjData(self.model)
-        data.qpos[:] = self.home_qpos
+        data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, data)
         pelvis = self.indices.pelvis_body
         soles = np.stack([data.site(name).xpos for name in FOOT_SITE_NAMES])
