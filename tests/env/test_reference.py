@@ -136,3 +136,23 @@ def test_the_shipped_lateral_references_are_mirror_images_on_the_default_clock()
         assert (reference.period_steps, reference.stance_steps) == (config.gait_period_steps, round(config.stance_ratio * config.gait_period_steps))
     assert right.direction == pytest.approx((0.0, -1.0)) and left.direction == pytest.approx((0.0, 1.0))
     np.testing.assert_allclose(left.motor_pos_rad, right.mirrored().motor_pos_rad, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", shipped_references())
+def test_every_shipped_reference_fits_the_default_gait_clock_and_names_its_source(name):
+    reference = load_reference(name)
+    config = EnvConfig()
+    assert (reference.period_steps, reference.stance_steps) == (config.gait_period_steps, round(config.stance_ratio * config.gait_period_steps))
+    assert np.isfinite(reference.motor_pos_rad).all() and reference.source
+    # a reference is paid by direction: the name's direction word must be the command's
+    expected = {"backward": (-1.0, 0.0), "right": (0.0, -1.0), "left": (0.0, 1.0), "forward": (1.0, 0.0)}[name.split("_")[0]]
+    assert reference.direction == pytest.approx(expected)
+
+
+def test_the_faster_left_reference_is_a_mirrored_right_sidestep_from_the_lateral_mix_state():
+    left = load_reference("left_mirrored_0.46")
+    assert left.source.startswith("mirrored: resume/flat_teacher_mix_lateral/")
+    # mirroring back gives a right sidestep under the right command
+    right = left.mirrored()
+    assert right.direction == pytest.approx((0.0, -1.0))
+    assert not np.allclose(right.motor_pos_rad, load_reference("right_0.5").motor_pos_rad, atol=1e-3)
