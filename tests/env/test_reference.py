@@ -18,6 +18,12 @@ def phase_coded(period: int = PERIOD, stance: int = STANCE) -> GaitReference:
     return GaitReference(np.repeat(np.arange(period, dtype=float)[:, None], len(MOTOR_NAMES), axis=1), (0.5, 0.0, 0.1), stance, "test")
 
 
+def assert_fits_the_default_gait_clock(reference: GaitReference) -> None:
+    """A shipped reference must have the default config's gait period and stance steps."""
+    config = EnvConfig()
+    assert (reference.period_steps, reference.stance_steps) == (config.gait_period_steps, round(config.stance_ratio * config.gait_period_steps))
+
+
 def test_time_reversal_plays_the_rows_backward_and_keeps_each_feet_stance_on_the_clock():
     forward = phase_coded()
     backward = forward.time_reversed()
@@ -78,9 +84,7 @@ def test_a_saved_reference_loads_back_and_bad_files_are_named(tmp_path):
 def test_the_shipped_backward_reference_fits_the_default_gait_clock():
     assert "backward_reversed_0.5" in shipped_references()
     reference = load_reference("backward_reversed_0.5")
-    config = EnvConfig()
-    assert reference.period_steps == config.gait_period_steps
-    assert reference.stance_steps == round(config.stance_ratio * config.gait_period_steps)
+    assert_fits_the_default_gait_clock(reference)
     assert reference.command[0] == pytest.approx(-0.5) and reference.direction == pytest.approx((-1.0, 0.0))
 
 
@@ -131,9 +135,8 @@ def test_a_mirrored_gait_puts_mujocos_feet_where_the_mirror_image_of_the_origina
 
 def test_the_shipped_lateral_references_are_mirror_images_on_the_default_clock():
     right, left = load_reference("right_0.5"), load_reference("left_mirrored_0.5")
-    config = EnvConfig()
     for reference in (right, left):
-        assert (reference.period_steps, reference.stance_steps) == (config.gait_period_steps, round(config.stance_ratio * config.gait_period_steps))
+        assert_fits_the_default_gait_clock(reference)
     assert right.direction == pytest.approx((0.0, -1.0)) and left.direction == pytest.approx((0.0, 1.0))
     np.testing.assert_allclose(left.motor_pos_rad, right.mirrored().motor_pos_rad, atol=1e-6)
 
@@ -141,8 +144,7 @@ def test_the_shipped_lateral_references_are_mirror_images_on_the_default_clock()
 @pytest.mark.parametrize("name", shipped_references())
 def test_every_shipped_reference_fits_the_default_gait_clock_and_names_its_source(name):
     reference = load_reference(name)
-    config = EnvConfig()
-    assert (reference.period_steps, reference.stance_steps) == (config.gait_period_steps, round(config.stance_ratio * config.gait_period_steps))
+    assert_fits_the_default_gait_clock(reference)
     assert np.isfinite(reference.motor_pos_rad).all() and reference.source
     # a reference is paid by direction: the name's direction word must be the command's
     expected = {"backward": (-1.0, 0.0), "right": (0.0, -1.0), "left": (0.0, 1.0), "forward": (1.0, 0.0)}[name.split("_")[0]]
