@@ -153,6 +153,28 @@ def test_lin_vel_linear_is_the_clipped_fraction_of_the_commanded_speed(command, 
     assert term("lin_vel_linear", command=[command], base_lin_vel=[velocity]) == pytest.approx(expected, abs=1e-6)
 
 
+@pytest.mark.parametrize(
+    ("command", "omega", "expected"),
+    [
+        ([0.0, 0.0, 1.0], 0.4, 0.4),  # turning at 0.4 of the commanded rate
+        ([0.0, 0.0, -1.0], 0.4, -0.4),  # the wrong way
+        ([0.0, 0.0, -0.5], -1.5, 1.0),  # capped beyond the commanded rate
+        ([0.0, 0.0, 0.5], 0.25, 0.5),  # a fraction of the commanded rate, not rad/s
+        ([1.0, 0.0, 0.0], 0.7, 0.0),  # no yaw command: nothing to follow
+    ],
+)
+def test_ang_vel_linear_is_the_clipped_fraction_of_the_commanded_yaw_rate(command, omega, expected):
+    assert term("ang_vel_linear", command=[command], base_ang_vel=[[0.0, 0.0, omega]]) == pytest.approx(expected, abs=1e-6)
+
+
+def test_an_ang_vel_linear_weight_adds_its_weighted_term_to_the_total():
+    inputs = make_inputs(command=[[0.0, 0.0, 1.0]], base_ang_vel=[[0.0, 0.0, 0.3]])
+    total_default, terms_default = compute_rewards(inputs, CFG, 0.0)
+    total_weighted, terms_weighted = compute_rewards(inputs, RewardConfig(ang_vel_linear=0.5), 0.0)
+    assert "ang_vel_linear" not in terms_default
+    assert float(total_weighted[0] - total_default[0]) == pytest.approx(0.15, abs=1e-6)
+
+
 def test_total_follows_the_paper_formula_and_the_gait_switch():
     inputs = make_inputs(
         foot_force=[[100.0, 20.0]],

@@ -142,6 +142,10 @@ class RewardConfig:
     # not in the paper or the reference (weight 0): stays linear far from the command, where the
     # exp-shaped velocity terms are flat and give no gradient for reversing a forward gait
     lin_vel_linear: float = 0.0
+    # not in the paper or the reference (weight 0): the yaw-rate analogue of lin_vel_linear. Our
+    # full-mix policies turn at 0.1-0.45 of a 1 rad/s command (docs/measurements/command_mix/),
+    # where the exp-shaped ang_vel still pays 0.2-0.55 of its maximum
+    ang_vel_linear: float = 0.0
     # not in the paper or the reference (weight 0): pays each touch-down for the distance the swing
     # carried the foot along the command, so stepping back is rewarded before the velocity is reached
     swing_progress: float = 0.0
@@ -198,6 +202,7 @@ class RewardConfig:
         "termination",
         "lin_vel_mse",
         "lin_vel_linear",
+        "ang_vel_linear",
         "swing_progress",
         "foot_placement",
         "pelvis_height",

@@ -229,6 +229,19 @@ def lin_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     return torch.where(standing, torch.zeros_like(fraction), torch.clamp(fraction, -1.0, 1.0))
 
 
+def ang_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
+    """clip(ω / c_ω, −1, 1) for a yaw-rate command c_ω ≠ 0 [rad/s], 0 at zero yaw command (dimensionless).
+
+    The yaw rate ω as a fraction of the commanded one: −1 turning at that rate the wrong way, 1 at or
+    beyond it. Linear in between, unlike ``ang_vel``, whose exp kernel pays a policy that turns at
+    0.4 of the command half as much as one that turns fully, and one that does not turn at all 0.14.
+    """
+    command, omega = x.command[:, 2], x.base_ang_vel[:, 2]
+    turning = command != 0
+    fraction = omega * command / torch.where(turning, command**2, torch.ones_like(command))
+    return torch.where(turning, torch.clamp(fraction, -1.0, 1.0), torch.zeros_like(fraction))
+
+
 def swing_progress(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     """Σ_f clip(d_f·c / (‖c‖²·T), −1, 1)·[first contact_f] for a walking command c_xy, 0 at zero command.
 
