@@ -236,10 +236,8 @@ def ang_vel_linear(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
     beyond it. Linear in between, unlike ``ang_vel``, whose exp kernel pays a policy that turns at
     0.4 of the command half as much as one that turns fully, and one that does not turn at all 0.14.
     """
-    command, omega = x.command[:, 2], x.base_ang_vel[:, 2]
-    turning = command != 0
-    fraction = omega * command / torch.where(turning, command**2, torch.ones_like(command))
-    return torch.where(turning, torch.clamp(fraction, -1.0, 1.0), torch.zeros_like(fraction))
+    # the one-axis case of lin_vel_linear's fraction, 0 at a zero command
+    return torch.clamp(_fraction_of_command(x.base_ang_vel[:, 2:3], x.command[:, 2:3]), -1.0, 1.0)
 
 
 def swing_progress(x: RewardInputs, cfg: RewardConfig) -> torch.Tensor:
