@@ -95,6 +95,32 @@ def test_a_backward_cap_slows_only_the_faster_backward_commands_and_keeps_their_
     assert np.any(capped[fast_backward, 1] != 0)  # random headings carry a scaled lateral part
 
 
+def test_a_lateral_cap_slows_only_the_faster_sideways_commands_and_stacks_with_the_backward_cap():
+    config = dict(min_speed_m_s=0.3, max_backward_speed_m_s=0.75)
+    rng = np.random.default_rng(6)
+    free = sample_commands(rng, 20_000, CommandConfig(**config))
+    after_free = rng.random()
+    rng = np.random.default_rng(6)
+    capped = sample_commands(rng, 20_000, CommandConfig(**config, max_lateral_speed_m_s=0.6))
+    assert rng.random() == after_free  # the cap draws nothing: the random stream is untouched
+    fast_sideways = np.abs(free[:, 1]) > 0.6
+    # left and right 0.07 each × 4/7 (speeds in [0.3, 1] above 0.6) plus random headings 0.1 × P[s |sin θ| > 0.6]
+    # for s ~ U[0.3, 1], θ ~ U[0, 2π): P = (1/0.7) ∫_0.6^1 (1 − (2/π) asin(0.6/s)) ds, integrated numerically here
+    s = np.linspace(0.6, 1.0, 200_001)
+    p_random = np.trapezoid(1 - (2 / np.pi) * np.arcsin(0.6 / s), s) / 0.7
+    # the backward cap shortens some random headings first; drawn with it, P stays within 0.002 of the free one
+    expected = 2 * 0.07 * 4 / 7 + 0.1 * p_random
+    assert abs(fast_sideways.mean() - expected) < 5 * np.sqrt(expected * (1 - expected) / 20_000) + 0.002
+    np.testing.assert_array_equal(capped[~fast_sideways], free[~fast_sideways])
+    np.testing.assert_allclose(np.abs(capped[fast_sideways, 1]), 0.6)
+    heading_free = np.arctan2(free[fast_sideways, 1], free[fast_sideways, 0])
+    heading_capped = np.arctan2(capped[fast_sideways, 1], capped[fast_sideways, 0])
+    np.testing.assert_allclose(heading_capped, heading_free, atol=1e-12)
+    np.testing.assert_array_equal(capped[:, 2], free[:, 2])
+    assert capped[:, 0].min() >= -0.75 - 1e-12  # the backward cap still holds after the lateral one
+    assert np.abs(capped[:, 1]).max() <= 0.6 + 1e-12
+
+
 def test_command_kinds_name_the_nearest_axis_of_the_walking_direction():
     import torch
 
@@ -126,6 +152,8 @@ def test_command_config_validation():
         CommandConfig(max_backward_speed_m_s=1.5)
     with pytest.raises(ValueError, match="max_backward_speed_m_s"):
         CommandConfig(max_backward_speed_m_s=0.0)
+    with pytest.raises(ValueError, match=r"max_lateral_speed_m_s must lie in \[0.01, 1.0\], got 2.0"):
+        CommandConfig(max_lateral_speed_m_s=2.0)
 
 
 def test_randomised_parameters_stay_in_range_with_inertia_scaled_like_mass():

@@ -20,7 +20,8 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     with a yaw rate of −ω, 0 or +ω. Walking commands are unit-speed in xy (times ``speed_m_s``),
     or, with ``min_speed_m_s`` set, each at a speed drawn uniformly from [min_speed_m_s, speed_m_s].
     With ``max_backward_speed_m_s`` set, a command with v_x below −max_backward_speed_m_s has its
-    (v_x, v_y) scaled so that v_x = −max_backward_speed_m_s (its direction kept).
+    (v_x, v_y) scaled so that v_x = −max_backward_speed_m_s (its direction kept), and with
+    ``max_lateral_speed_m_s`` set, one with |v_y| above it is scaled so that |v_y| = that cap.
     """
     case = rng.choice(len(config.CASES), size=count, p=np.asarray(config.probabilities))
     heading = np.zeros(count)
@@ -46,6 +47,10 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
         # a deterministic rescale, not a draw: the random stream stays the paper's
         backward_speed = np.maximum(-commands[:, 0], config.max_backward_speed_m_s)
         commands[:, :2] *= (config.max_backward_speed_m_s / backward_speed)[:, None]
+    if config.max_lateral_speed_m_s is not None:
+        # after the backward cap: each rescale only shortens (v_x, v_y), so neither undoes the other
+        lateral_speed = np.maximum(np.abs(commands[:, 1]), config.max_lateral_speed_m_s)
+        commands[:, :2] *= (config.max_lateral_speed_m_s / lateral_speed)[:, None]
     # cos(π/2) is 6e-17, not 0: snap so "zero lateral command" is exactly zero
     commands[np.abs(commands) < 1e-12] = 0.0
     return commands

@@ -59,6 +59,13 @@ class CommandConfig:
     backward case and the backward half of the random headings. Flat-ground policies that walk
     forward at 0.9 m/s have so far fallen within 2 s under every 1 m/s backward command, and a cap
     of 0.5 or 0.2 m/s has not yet stopped those falls (docs/measurements/command_mix, session 24)."""
+    max_lateral_speed_m_s: float | None = None
+    """None (the paper): sideways commands as fast as the others. Else every walking command whose
+    sideways speed |v_y| exceeds this [m/s] is scaled down, direction kept, to |v_y| = this: the left
+    and right cases and the sideways parts of the random headings. The paper's own policies walk
+    sideways slower than commanded (its §IV, command following: the hips' roll range limits the
+    step width); flat-ground policies of ours fall in 58–70 % of 1 m/s left-command episodes
+    (docs/measurements/command_mix, session 60)."""
 
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
@@ -74,6 +81,8 @@ class CommandConfig:
             _check_range("CommandConfig", "min_speed_m_s", self.min_speed_m_s, 0.01, self.speed_m_s)
         if self.max_backward_speed_m_s is not None:
             _check_range("CommandConfig", "max_backward_speed_m_s", self.max_backward_speed_m_s, 0.01, self.speed_m_s)
+        if self.max_lateral_speed_m_s is not None:
+            _check_range("CommandConfig", "max_lateral_speed_m_s", self.max_lateral_speed_m_s, 0.01, self.speed_m_s)
 
     @property
     def probabilities(self) -> tuple[float, ...]:
