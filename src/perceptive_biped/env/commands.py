@@ -43,17 +43,21 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     commands = np.stack(
         [speed * np.cos(heading), speed * np.sin(heading), yaw_rate * config.yaw_rate_rad_s], axis=-1
     )
+    # deterministic rescales, not draws: the random stream stays the paper's. Each only shortens
+    # (v_x, v_y), so the lateral cap, applied second, cannot undo the backward one
     if config.max_backward_speed_m_s is not None:
-        # a deterministic rescale, not a draw: the random stream stays the paper's
-        backward_speed = np.maximum(-commands[:, 0], config.max_backward_speed_m_s)
-        commands[:, :2] *= (config.max_backward_speed_m_s / backward_speed)[:, None]
+        _shorten_to_cap(commands, -commands[:, 0], config.max_backward_speed_m_s)
     if config.max_lateral_speed_m_s is not None:
-        # after the backward cap: each rescale only shortens (v_x, v_y), so neither undoes the other
-        lateral_speed = np.maximum(np.abs(commands[:, 1]), config.max_lateral_speed_m_s)
-        commands[:, :2] *= (config.max_lateral_speed_m_s / lateral_speed)[:, None]
+        _shorten_to_cap(commands, np.abs(commands[:, 1]), config.max_lateral_speed_m_s)
     # cos(π/2) is 6e-17, not 0: snap so "zero lateral command" is exactly zero
     commands[np.abs(commands) < 1e-12] = 0.0
     return commands
+
+
+def _shorten_to_cap(commands: np.ndarray, component_speed: np.ndarray, cap_m_s: float) -> None:
+    """Scale, in place, each command's (v_x, v_y) [m/s] whose ``component_speed`` [m/s] exceeds
+    ``cap_m_s`` so that it equals the cap, its direction kept; the others are left as they are."""
+    commands[:, :2] *= (cap_m_s / np.maximum(component_speed, cap_m_s))[:, None]
 
 
 def command_kind(commands: torch.Tensor) -> torch.Tensor:

@@ -77,12 +77,9 @@ class CommandConfig:
             raise ValueError(f"CommandConfig probabilities must sum to 1, got {total:.6f}")
         _check_range("CommandConfig", "speed_m_s", self.speed_m_s, 0.0, 5.0)
         _check_range("CommandConfig", "yaw_rate_rad_s", self.yaw_rate_rad_s, 0.0, 5.0)
-        if self.min_speed_m_s is not None:
-            _check_range("CommandConfig", "min_speed_m_s", self.min_speed_m_s, 0.01, self.speed_m_s)
-        if self.max_backward_speed_m_s is not None:
-            _check_range("CommandConfig", "max_backward_speed_m_s", self.max_backward_speed_m_s, 0.01, self.speed_m_s)
-        if self.max_lateral_speed_m_s is not None:
-            _check_range("CommandConfig", "max_lateral_speed_m_s", self.max_lateral_speed_m_s, 0.01, self.speed_m_s)
+        for name in ("min_speed_m_s", "max_backward_speed_m_s", "max_lateral_speed_m_s"):
+            if getattr(self, name) is not None:
+                _check_range("CommandConfig", name, getattr(self, name), 0.01, self.speed_m_s)
 
     @property
     def probabilities(self) -> tuple[float, ...]:
