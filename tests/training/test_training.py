@@ -525,3 +525,18 @@ def test_resolve_checkpoint_accepts_a_checkpoint_a_run_directory_or_its_latest_p
         with pytest.raises(ckpt.CheckpointError, match="neither a checkpoint directory"):
             ckpt.resolve_checkpoint(bad)
 
+
+
+def test_the_mirror_loss_panel_is_drawn_only_for_runs_that_log_it(tmp_path):
+    from perceptive_biped.training.curves import PANELS, curve_panels, plot_curves
+
+    plain = [{"env_steps": "1", "loss_symmetry": ""}, {"env_steps": "2"}]
+    mirrored = [{"env_steps": "1", "loss_symmetry": ""}, {"env_steps": "2", "loss_symmetry": "0.08"}]
+    assert curve_panels(plain) == list(PANELS)
+    assert curve_panels(mirrored)[: len(PANELS)] == list(PANELS)
+    assert [key for key, _ in curve_panels(mirrored)[len(PANELS) :]] == ["loss_symmetry"]
+
+    header = "iteration,env_steps,wall_s,loss_symmetry\n"
+    (tmp_path / "progress.csv").write_text(header + "".join(f"{i},{i * 100},{i},{1 / (i + 1)}\n" for i in range(12)))
+    png = plot_curves(tmp_path)
+    assert png.read_bytes()[:4] == b"\x89PNG"

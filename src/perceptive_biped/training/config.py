@@ -58,8 +58,12 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     use_clipped_value_loss: bool = True
     init_std: float = 0.5
+    mirror_loss_coef: float = 0.0
+    """Weight of the left–right mirror loss on the actor (``training.mirror``); 0 = plain PPO."""
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.mirror_loss_coef) and self.mirror_loss_coef >= 0):
+            raise ValueError(f"PPOConfig.mirror_loss_coef must be a finite number >= 0, got {self.mirror_loss_coef}")
         for name in ("num_steps_per_env", "num_learning_epochs", "num_mini_batches"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")

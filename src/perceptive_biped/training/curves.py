@@ -15,6 +15,9 @@ PANELS = (
     ("terrain_difficulty", "terrain difficulty"),
     ("action_std", "action std"),
 )
+OPTIONAL_PANELS = (("loss_symmetry", "mirror loss [action²]"),)
+"""Panels drawn only for runs that log the column with finite values (the mirror loss is logged
+only when ``PPOConfig.mirror_loss_coef > 0``)."""
 
 
 def column_values(rows: list[dict], column: str) -> np.ndarray:
@@ -43,6 +46,13 @@ def moving_mean(values: np.ndarray, window: int = 10) -> np.ndarray:
         return np.where(count > 0, total / count, np.nan)
 
 
+def curve_panels(rows: list[dict]) -> list[tuple[str, str]]:
+    """The (column, title) panels :func:`plot_curves` draws for ``progress.csv`` ``rows``: the
+    standard ones, then each optional one whose column holds a finite value."""
+    optional = [(key, label) for key, label in OPTIONAL_PANELS if np.isfinite(column_values(rows, key)).any()]
+    return list(PANELS) + optional
+
+
 def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None) -> Path:
     """Plot the standard training curves of ``run_dir`` against env steps; returns the PNG path.
     ``title`` names the run in the figure (default: the directory name)."""
@@ -68,23 +78,24 @@ def plot_curves(run_dir: Path, out: Path | None = None, title: str | None = None
         )
         if series and any(np.isfinite(values).any() for values in series.values())
     ]
-    columns = max(3, -(-(len(PANELS) + len(breakdowns)) // 2))
+    line_panels = curve_panels(rows)
+    columns = max(3, -(-(len(line_panels) + len(breakdowns)) // 2))
     fig, axes = plt.subplots(2, columns, figsize=(4 + 4.7 * (columns - 1), 7), sharex=True)
     panels = list(axes.ravel())
-    for ax, (key, label) in zip(panels, PANELS):
+    for ax, (key, label) in zip(panels, line_panels):
         values = column_values(rows, key)
         ax.plot(steps, values, lw=0.8, alpha=0.5)
         if len(values) >= 10:
             ax.plot(steps[9:], moving_mean(values), lw=1.5)
         ax.set(title=label)
-    for ax, (label, series) in zip(panels[len(PANELS) :], breakdowns):
+    for ax, (label, series) in zip(panels[len(line_panels) :], breakdowns):
         for name, values in series.items():
             if len(values) >= 10:
                 ax.plot(steps[9:], moving_mean(values), lw=1.2, label=name)
         ax.set(title=label)
         if ax.lines:
             ax.legend(fontsize=7)
-    for ax in panels[len(PANELS) + len(breakdowns) :]:
+    for ax in panels[len(line_panels) + len(breakdowns) :]:
         ax.set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("env steps [M]")

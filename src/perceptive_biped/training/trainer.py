@@ -43,6 +43,7 @@ from perceptive_biped.training.config import TrainConfig, eval_condition_key, fr
 EVALUATIONS_FILE = "evaluations.csv"
 """Run-directory CSV with one row per periodic evaluation (:meth:`Trainer.evaluate_now`)."""
 ACTOR_CLASS = "perceptive_biped.policies.models:LocomotionRNNModel"
+MIRROR_PPO_CLASS = "perceptive_biped.training.mirror:MirrorPPO"
 
 
 def distributed_context() -> tuple[int, int, int]:
@@ -208,6 +209,8 @@ class Trainer:
                 "desired_kl": ppo.desired_kl,
             },
         }
+        if ppo.mirror_loss_coef > 0:
+            self.rsl_cfg["algorithm"].update(class_name=MIRROR_PPO_CLASS, mirror_loss_coef=ppo.mirror_loss_coef)
         from rsl_rl.algorithms import PPO
 
         import contextlib
@@ -438,6 +441,8 @@ class Trainer:
         env.reset()
         self.alg.actor.reset()
         self.alg.critic.reset()
+        if hasattr(self.alg, "reset_mirror_state"):
+            self.alg.reset_mirror_state()
 
     # -- logging ------------------------------------------------------------------------------
     def _start_logs(self) -> None:
