@@ -507,6 +507,29 @@ def test_a_fork_to_per_terrain_levels_starts_every_terrain_at_the_saved_level_an
     assert f"Terrain/fall_fraction_{names[0]}" in rows[0]
 
 
+def test_a_fork_of_a_flat_ground_run_onto_terrain_starts_the_curriculum_at_its_start_levels(tmp_path):
+    base = tiny()
+    flat = dataclasses.replace(base, env=dataclasses.replace(base.env, terrain=dataclasses.replace(base.env.terrain, enabled=False)))
+    source = Trainer(flat, tmp_path / "flat", progress=False)
+    source_ckpt = source.train(total_steps=2 * source.steps_per_iteration)
+    terrain = with_curriculum(dataclasses.replace(base, env=dataclasses.replace(base.env, num_envs=8)), "adaptive_per_terrain")
+    fork = Trainer(terrain, tmp_path / "terrain", fork_from=source_ckpt, progress=False)
+    # the flat run's mode and levels are dropped; counters, weights and optimizer come along
+    assert (fork.iteration, fork.env_steps) == (2, source.env_steps)
+    assert fork.env.env.curriculum.env_steps == source.env_steps
+    torch.testing.assert_close(fork.env.env.curriculum.levels, torch.zeros(8, fork.env.env.curriculum.levels.shape[1]))
+    torch.testing.assert_close(fork.env.env.terrain_difficulty, torch.zeros(8))
+    for name, value in source.alg.actor.state_dict().items():
+        torch.testing.assert_close(fork.alg.actor.state_dict()[name], value)
+    fork.train(total_steps=source.env_steps + fork.steps_per_iteration)
+    assert fork.iteration == 3
+    # a terrain source keeps its mode rule: linear levels do not load into per-terrain levels
+    ramp = Trainer(base, tmp_path / "ramp", progress=False)
+    ramp_ckpt = ramp.train(total_steps=ramp.steps_per_iteration)
+    with pytest.raises(ValueError, match="curriculum state is for mode"):
+        Trainer(with_curriculum(base, "adaptive_per_terrain"), tmp_path / "ramp_fork", fork_from=ramp_ckpt, progress=False)
+
+
 def test_progress_rows_with_new_columns_rewrite_the_header_and_keep_old_rows(tmp_path):
     path = tmp_path / "progress.csv"
     ckpt.append_progress_row(path, {"iteration": 1, "loss": 0.5})

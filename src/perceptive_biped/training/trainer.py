@@ -355,7 +355,9 @@ class Trainer:
         """Restore ``directory``'s whole training state under this run's config; the source run's
         progress and evaluation rows up to the fork are copied so the new run's curves start where it began.
         A single-process fork may change ``num_envs`` (larger PPO batches from the same point):
-        the per-env curriculum levels are then repeated to the new count."""
+        the per-env curriculum levels are then repeated to the new count. A fork of a flat-ground
+        run (``env.terrain.enabled`` False) onto terrain starts this run's curriculum at its own
+        start levels (``initial_difficulty``, or the ramp at the source's step count), in any mode."""
         source = json.loads((directory / ckpt.CONFIG_FILE).read_text())
         if source.get("kind") != self.config.policy:
             raise ckpt.CheckpointError(f"{directory}: --fork-from needs a {self.config.policy} checkpoint, got a {source.get('kind')!r} one")
@@ -372,8 +374,10 @@ class Trainer:
             for name in copied:
                 if (directory.parent.parent / name).exists():
                     shutil.copyfile(directory.parent.parent / name, self.run_dir / name)
+        # a flat-ground source never saw terrain, so its (ramp) levels say nothing about what it can walk on
+        onto_terrain = not source["train_config"]["env"]["terrain"].get("enabled", True) and self.config.env.terrain.enabled
         # another env count repeats the saved per-env levels (curriculum.resize_curriculum_state)
-        self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs)
+        self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs and not onto_terrain, fresh_curriculum=onto_terrain)
         self.best_score = -1.0  # checkpoints/best is this run's own
         if self.config.ppo.schedule != "adaptive":  # a fixed schedule runs at its own rate
             self.alg.learning_rate = self.config.ppo.learning_rate
@@ -410,9 +414,12 @@ class Trainer:
                 moments[name] = widen_columns(moments[name], columns + latent, weight_ih.shape[1])
         return optimizer_state
 
-    def _restore(self, directory: Path, resize_curriculum: bool = False) -> None:
+    def _restore(self, directory: Path, resize_curriculum: bool = False, fresh_curriculum: bool = False) -> None:
         data = ckpt.load_checkpoint(directory, training_state=True)
-        if resize_curriculum:
+        if fresh_curriculum:  # this run's own start levels, at the source's step count
+            saved_steps = int(data["json"]["curriculum"].get("env_steps", data["json"]["env_steps"]))
+            data["json"]["curriculum"] = {**self.env.env.curriculum.state_dict(), "env_steps": saved_steps}
+        elif resize_curriculum:
             data["json"]["curriculum"] = resize_curriculum_state(data["json"]["curriculum"], self.env.num_envs)
         source_config = json.loads((directory / ckpt.CONFIG_FILE).read_text())
         source_groups = list(source_config.get("obs_groups", {}).get("actor", self.obs_groups["actor"]))
