@@ -377,7 +377,7 @@ class Trainer:
         # a flat-ground source never saw terrain, so its (ramp) levels say nothing about what it can walk on
         onto_terrain = not source["train_config"]["env"]["terrain"].get("enabled", True) and self.config.env.terrain.enabled
         # another env count repeats the saved per-env levels (curriculum.resize_curriculum_state)
-        self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs and not onto_terrain, fresh_curriculum=onto_terrain)
+        self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs, fresh_curriculum=onto_terrain)
         self.best_score = -1.0  # checkpoints/best is this run's own
         if self.config.ppo.schedule != "adaptive":  # a fixed schedule runs at its own rate
             self.alg.learning_rate = self.config.ppo.learning_rate
@@ -415,6 +415,8 @@ class Trainer:
         return optimizer_state
 
     def _restore(self, directory: Path, resize_curriculum: bool = False, fresh_curriculum: bool = False) -> None:
+        """Load ``directory``'s training state; ``fresh_curriculum`` (which wins over
+        ``resize_curriculum``) replaces its curriculum with this env's own start state."""
         data = ckpt.load_checkpoint(directory, training_state=True)
         if fresh_curriculum:  # this run's own start levels, at the source's step count
             saved_steps = int(data["json"]["curriculum"].get("env_steps", data["json"]["env_steps"]))
