@@ -333,7 +333,7 @@ class Trainer:
                 f"{' (or a teacher, folded into a blind actor)' if self.config.policy == 'baseline' else ''}, got a {source_kind!r} one"
             )
         else:
-            actor_state = self._widened(actor_state, data["config"], directory)
+            actor_state = self._widened(actor_state, self._source_actor_groups(data["config"]), directory)
         ckpt.load_module_state(self.alg.actor, actor_state, f"{directory}/{ckpt.POLICY_FILE}")
         critic_loaded = False
         critic_path = directory / ckpt.STATE_DIR / "critic.safetensors"
@@ -386,11 +386,15 @@ class Trainer:
         # a fork's counters go on from the source's, whose own warm start they do not include
         return {"path": str(directory), "env_steps": self.env_steps, "iteration": self.iteration, "forked": True, "init_from": source.get("init_from")}
 
-    def _widened(self, actor_state: dict[str, torch.Tensor], source_config: dict, directory: Path) -> dict[str, torch.Tensor]:
-        """``actor_state`` widened to this run's actor groups when its source read fewer
-        (``TrainConfig.actor_privileged``), unchanged when they match. The added inputs' normaliser
-        statistics start from this run's first reset draws."""
-        source_groups = list(source_config.get("obs_groups", {}).get("actor", self.obs_groups["actor"]))
+    def _source_actor_groups(self, source_config: dict) -> list[str]:
+        """The observation groups a checkpoint's actor reads, from its ``config.json`` (this run's
+        when the checkpoint predates the record)."""
+        return list(source_config.get("obs_groups", {}).get("actor", self.obs_groups["actor"]))
+
+    def _widened(self, actor_state: dict[str, torch.Tensor], source_groups: list[str], directory: Path) -> dict[str, torch.Tensor]:
+        """``actor_state`` (whose actor read ``source_groups``) widened to this run's actor groups
+        when its source read fewer (``TrainConfig.actor_privileged``), unchanged when they match. The
+        added inputs' normaliser statistics start from this run's first reset draws."""
         if source_groups == self.obs_groups["actor"]:
             return actor_state
         try:
@@ -423,10 +427,9 @@ class Trainer:
             data["json"]["curriculum"] = {**self.env.env.curriculum.state_dict(), "env_steps": saved_steps}
         elif resize_curriculum:
             data["json"]["curriculum"] = resize_curriculum_state(data["json"]["curriculum"], self.env.num_envs)
-        source_config = json.loads((directory / ckpt.CONFIG_FILE).read_text())
-        source_groups = list(source_config.get("obs_groups", {}).get("actor", self.obs_groups["actor"]))
+        source_groups = self._source_actor_groups(data["config"])
         if source_groups != self.obs_groups["actor"]:  # a fork that gives the actor more inputs
-            data["policy"] = self._widened(data["policy"], source_config, directory)
+            data["policy"] = self._widened(data["policy"], source_groups, directory)
             data["optimizer"] = self._widen_optimizer_state(data["optimizer"], source_groups)
         ckpt.load_module_state(self.alg.actor, data["policy"], f"{directory}/{ckpt.POLICY_FILE}")
         ckpt.load_module_state(self.alg.critic, data["critic"], f"{directory}/{ckpt.STATE_DIR}/critic.safetensors")
