@@ -484,6 +484,14 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
         Trainer(tiny("baseline"), tmp_path / "blind", fork_from=source_ckpt, progress=False)
     with pytest.raises(ValueError, match="not resume and fork_from"):
         Trainer(tiny(), tmp_path / "source", resume=True, fork_from=source_ckpt, progress=False)
+    import shutil
+
+    corrupted = tmp_path / "corrupted" / "iter_000002"
+    shutil.copytree(source_ckpt, corrupted)
+    (corrupted / ckpt.CONFIG_FILE).write_text("{not json")
+    with pytest.raises(ckpt.CheckpointError, match="corrupted checkpoint file .*config.json"):
+        Trainer(tiny(), tmp_path / "from_corrupted", fork_from=corrupted, progress=False)
+    assert not (tmp_path / "from_corrupted" / "progress.csv").exists()  # nothing copied before the check
 
 
 def test_a_fork_to_per_terrain_levels_starts_every_terrain_at_the_saved_level_and_logs_them(tmp_path):

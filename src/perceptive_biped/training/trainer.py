@@ -229,8 +229,9 @@ class Trainer:
         self.init_from: dict | None = None
         self._csv_path = self.run_dir / "progress.csv"
         if resume_from is not None:
-            self._restore(resume_from)
-            self.init_from = json.loads((resume_from / ckpt.CONFIG_FILE).read_text()).get("init_from")
+            saved = ckpt.load_checkpoint(resume_from, training_state=True)
+            self._restore(saved)
+            self.init_from = saved["config"].get("init_from")
         elif init_from is not None:
             self.init_from = self._warm_start(Path(init_from))
         elif fork_from is not None:
@@ -358,7 +359,8 @@ class Trainer:
         the per-env curriculum levels are then repeated to the new count. A fork of a flat-ground
         run (``env.terrain.enabled`` False) onto terrain starts this run's curriculum at its own
         start levels (``initial_difficulty``, or the ramp at the source's step count), in any mode."""
-        source = json.loads((directory / ckpt.CONFIG_FILE).read_text())
+        data = ckpt.load_checkpoint(directory, training_state=True)
+        source = data["config"]
         if source.get("kind") != self.config.policy:
             raise ckpt.CheckpointError(f"{directory}: --fork-from needs a {self.config.policy} checkpoint, got a {source.get('kind')!r} one")
         saved_envs = source["train_config"]["env"]["num_envs"]
@@ -377,7 +379,7 @@ class Trainer:
         # a flat-ground source never saw terrain, so its (ramp) levels say nothing about what it can walk on
         onto_terrain = not source["train_config"]["env"]["terrain"].get("enabled", True) and self.config.env.terrain.enabled
         # another env count repeats the saved per-env levels (curriculum.resize_curriculum_state)
-        self._restore(directory, resize_curriculum=saved_envs != self.config.env.num_envs, fresh_curriculum=onto_terrain)
+        self._restore(data, resize_curriculum=saved_envs != self.config.env.num_envs, fresh_curriculum=onto_terrain)
         self.best_score = -1.0  # checkpoints/best is this run's own
         if self.config.ppo.schedule != "adaptive":  # a fixed schedule runs at its own rate
             self.alg.learning_rate = self.config.ppo.learning_rate
@@ -418,10 +420,11 @@ class Trainer:
                 moments[name] = widen_columns(moments[name], columns + latent, weight_ih.shape[1])
         return optimizer_state
 
-    def _restore(self, directory: Path, resize_curriculum: bool = False, fresh_curriculum: bool = False) -> None:
-        """Load ``directory``'s training state; ``fresh_curriculum`` (which wins over
-        ``resize_curriculum``) replaces its curriculum with this env's own start state."""
-        data = ckpt.load_checkpoint(directory, training_state=True)
+    def _restore(self, data: dict, resize_curriculum: bool = False, fresh_curriculum: bool = False) -> None:
+        """Load a checkpoint's training state (``data``, read by :func:`ckpt.load_checkpoint` with
+        ``training_state=True``); ``fresh_curriculum`` (which wins over ``resize_curriculum``)
+        replaces its curriculum with this env's own start state."""
+        directory = data["path"]
         if fresh_curriculum:  # this run's own start levels, at the source's step count
             saved_steps = int(data["json"]["curriculum"].get("env_steps", data["json"]["env_steps"]))
             data["json"]["curriculum"] = {**self.env.env.curriculum.state_dict(), "env_steps": saved_steps}
