@@ -4,6 +4,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -203,8 +204,6 @@ def test_corrupted_and_mismatched_checkpoints_give_clear_errors(tmp_path):
     trainer = Trainer(tiny(), tmp_path / "run", progress=False)
     good = trainer.train(total_steps=trainer.steps_per_iteration)
     broken = tmp_path / "broken"
-    import shutil
-
     shutil.copytree(good, broken)
     (broken / "policy.safetensors").write_bytes((good / "policy.safetensors").read_bytes()[:100])
     with pytest.raises(ckpt.CheckpointError, match="corrupted checkpoint file .*policy.safetensors"):
@@ -405,8 +404,6 @@ def test_checkpoint_files_are_readable_by_others(tmp_path):
 
 
 def test_threads_override_applies_on_resume_and_leaves_results_unchanged(tmp_path):
-    import shutil
-
     saved_threads = torch.get_num_threads()
     try:
         Trainer(tiny(), tmp_path / "one", progress=False).train(total_steps=32)
@@ -443,8 +440,6 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
     source_rows = (tmp_path / "source" / "progress.csv").read_text()
 
     # with the same config a fork is the resumed run, weight for weight
-    import shutil
-
     shutil.copytree(tmp_path / "source", tmp_path / "resumed")
     resumed = Trainer(tiny(), tmp_path / "resumed", resume=True, progress=False)
     resumed.train(total_steps=3 * source.steps_per_iteration)
@@ -484,8 +479,6 @@ def test_fork_continues_the_whole_training_state_under_a_new_config(tmp_path):
         Trainer(tiny("baseline"), tmp_path / "blind", fork_from=source_ckpt, progress=False)
     with pytest.raises(ValueError, match="not resume and fork_from"):
         Trainer(tiny(), tmp_path / "source", resume=True, fork_from=source_ckpt, progress=False)
-    import shutil
-
     corrupted = tmp_path / "corrupted" / "iter_000002"
     shutil.copytree(source_ckpt, corrupted)
     (corrupted / ckpt.CONFIG_FILE).write_text("{not json")
