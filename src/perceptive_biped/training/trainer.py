@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
-import json
 import os
 import platform
 import shutil
@@ -159,9 +158,9 @@ class Trainer:
         resume_from = ckpt.latest_checkpoint(self.run_dir) if resume else None
         if resume and resume_from is None:
             raise FileNotFoundError(f"--resume given but {self.run_dir}/checkpoints/latest names no checkpoint")
-        if resume_from is not None:
-            saved = json.loads((resume_from / ckpt.CONFIG_FILE).read_text())["train_config"]
-            config = from_dict(TrainConfig, saved)
+        if resume_from is not None:  # read once: its config here, its training state in _restore
+            resumed = ckpt.load_checkpoint(resume_from, training_state=True)
+            config = from_dict(TrainConfig, resumed["config"]["train_config"])
         if threads is not None:
             config = dataclasses.replace(config, torch_threads=threads, env=dataclasses.replace(config.env, num_threads=threads))
         self.config = config
@@ -229,9 +228,8 @@ class Trainer:
         self.init_from: dict | None = None
         self._csv_path = self.run_dir / "progress.csv"
         if resume_from is not None:
-            saved = ckpt.load_checkpoint(resume_from, training_state=True)
-            self._restore(saved)
-            self.init_from = saved["config"].get("init_from")
+            self._restore(resumed)
+            self.init_from = resumed["config"].get("init_from")
         elif init_from is not None:
             self.init_from = self._warm_start(Path(init_from))
         elif fork_from is not None:
