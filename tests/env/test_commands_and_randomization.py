@@ -95,6 +95,42 @@ def test_a_backward_cap_slows_only_the_faster_backward_commands_and_keeps_their_
     assert np.any(capped[fast_backward, 1] != 0)  # random headings carry a scaled lateral part
 
 
+def test_a_difficulty_scaled_backward_cap_interpolates_between_the_easy_and_the_full_difficulty_cap():
+    config = CommandConfig(min_speed_m_s=0.3, max_backward_speed_m_s=0.75, backward_speed_at_full_difficulty_m_s=0.3)
+    difficulty = np.linspace(0.0, 1.0, 20_000)
+    rng = np.random.default_rng(7)
+    scaled = sample_commands(rng, 20_000, config, difficulty)
+    after_scaled = rng.random()
+    rng = np.random.default_rng(7)
+    free = sample_commands(rng, 20_000, CommandConfig(min_speed_m_s=0.3))
+    assert rng.random() == after_scaled  # the scaled cap draws nothing either
+    cap = 0.75 - 0.45 * difficulty  # 0.75 m/s on flat-level ground, 0.3 m/s at full difficulty
+    fast_backward = -free[:, 0] > cap
+    np.testing.assert_array_equal(scaled[~fast_backward], free[~fast_backward])
+    np.testing.assert_allclose(-scaled[fast_backward, 0], cap[fast_backward], atol=1e-12)
+    np.testing.assert_allclose(
+        np.arctan2(scaled[fast_backward, 1], scaled[fast_backward, 0]), np.arctan2(free[fast_backward, 1], free[fast_backward, 0]), atol=1e-12
+    )
+    hard, easy = difficulty > 0.9, difficulty < 0.1
+    assert (-scaled[hard, 0]).max() <= 0.345 + 1e-12 < (-scaled[easy, 0]).max()
+    # at every difficulty 0, the single fixed cap's commands come back exactly
+    rng = np.random.default_rng(7)
+    at_zero = sample_commands(rng, 500, config, np.zeros(500))
+    np.testing.assert_array_equal(at_zero, sample_commands(np.random.default_rng(7), 500, CommandConfig(min_speed_m_s=0.3, max_backward_speed_m_s=0.75)))
+
+
+def test_a_difficulty_scaled_backward_cap_needs_one_difficulty_in_0_1_per_command():
+    config = CommandConfig(backward_speed_at_full_difficulty_m_s=0.4)
+    with pytest.raises(ValueError, match="needs each command's terrain difficulty"):
+        sample_commands(np.random.default_rng(0), 4, config)
+    with pytest.raises(ValueError, match=r"needs 4 terrain difficulties in \[0, 1\], got shape \(3,\)"):
+        sample_commands(np.random.default_rng(0), 4, config, np.zeros(3))
+    with pytest.raises(ValueError, match="terrain difficulties in"):
+        sample_commands(np.random.default_rng(0), 2, config, np.array([0.5, 1.5]))
+    with pytest.raises(ValueError, match="backward_speed_at_full_difficulty_m_s"):
+        CommandConfig(backward_speed_at_full_difficulty_m_s=1.5)
+
+
 def test_a_lateral_cap_slows_only_the_faster_sideways_commands_and_stacks_with_the_backward_cap():
     config = dict(min_speed_m_s=0.3, max_backward_speed_m_s=0.75)
     rng = np.random.default_rng(6)

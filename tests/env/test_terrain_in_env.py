@@ -107,3 +107,24 @@ def test_commanded_displacement_integrates_the_heading_frame_command_at_the_actu
     assert np.linalg.norm(expected[0] - [20 * env.policy_dt_s, 0.0]) > 0.1  # the yaw mattered
     env.reset_envs(np.array([0]))
     assert torch.all(env.commanded_displacement[0] == 0) and torch.all(env.commanded_displacement[1] != 0)
+
+
+def test_a_difficulty_scaled_backward_cap_reads_each_episodes_terrain_at_reset_and_mid_episode():
+    from perceptive_biped.env import CommandConfig
+
+    commands = CommandConfig(
+        zero=0.0, turn_in_place=0.0, forward=0.0, backward=1.0, left=0.0, right=0.0, random_heading=0.0,
+        max_backward_speed_m_s=0.75, backward_speed_at_full_difficulty_m_s=0.3,
+    )
+    terrain = TerrainConfig(curriculum="fixed", fixed_difficulty=0.5, weights=(("hills", 1.0), ("flat", 1.0)))
+    env = CassieEnv(EnvConfig(num_envs=8, num_threads=1, terrain=terrain, commands=commands))
+    on_flat = env.terrain_type == TERRAIN_TYPES.index("flat")
+    assert 0 < int(on_flat.sum()) < 8  # this seed draws both types
+    expected = torch.where(on_flat, -0.75, -(0.75 + 0.5 * (0.3 - 0.75)))  # 0.525 m/s on the level-0.5 hills
+    torch.testing.assert_close(env.commands[:, 0], expected)
+    env.command_change_step[:] = env.episode_length_buf + 1  # every env draws its mid-episode command now
+    env.step(torch.zeros(8, 10))
+    alive = env.episode_length_buf == 1
+    torch.testing.assert_close(env.commands[alive, 0], expected[alive])
+    flat_only = CassieEnv(EnvConfig(num_envs=2, num_threads=1, terrain=TerrainConfig(enabled=False), commands=commands))
+    torch.testing.assert_close(flat_only.commands[:, 0], torch.full((2,), -0.75))

@@ -306,7 +306,7 @@ class CassieEnv:
             change = self.episode_length_buf == self.command_change_step
             if bool(change.any()):
                 ids = torch.nonzero(change).flatten()
-                new = sample_commands(self.rng, len(ids), cfg.commands)
+                new = sample_commands(self.rng, len(ids), cfg.commands, self._command_difficulty(ids))
                 self.commands[ids] = torch.as_tensor(new, dtype=torch.float32, device=self.device)
 
         dones = failed | time_out | diverged
@@ -488,7 +488,7 @@ class CassieEnv:
         self.episode_returns[ids] = 0.0
         for sums in self.episode_term_sums.values():
             sums[ids] = 0.0
-        commands = sample_commands(self.rng, count, cfg.commands)
+        commands = sample_commands(self.rng, count, cfg.commands, self._command_difficulty(ids))
         self.commands[ids] = torch.as_tensor(commands, dtype=torch.float32, device=self.device)
         qvel = np.zeros((count, self.physics.qvel.shape[1]))
         # the free joint's linear velocity is in the world frame, which the home pose's heading matches
@@ -501,6 +501,14 @@ class CassieEnv:
         self.state = self._read_state()
         self.foot_anchor[ids] = self.state.foot_pos[ids]
         self.heading_target[ids] = self.state.yaw[ids]
+
+    def _command_difficulty(self, ids: torch.Tensor) -> np.ndarray:
+        """Terrain difficulty [0, 1] of the episodes of ``ids`` as the command distribution reads it:
+        the episode's level, 0 on flat ground (a ``flat`` terrain type, or terrain disabled)."""
+        if not self.config.terrain.enabled:
+            return np.zeros(len(ids))
+        flat = self.terrain_type[ids] == TERRAIN_TYPES.index("flat")
+        return torch.where(flat, 0.0, self.terrain_difficulty[ids]).cpu().numpy().astype(np.float64)
 
     def _regenerate_terrain(self, env_ids: np.ndarray, ids: torch.Tensor) -> None:
         """Draw each reset env's terrain type and build it at its curriculum difficulty."""

@@ -12,7 +12,9 @@ COMMAND_KINDS = ("still", "turn", "forward", "left", "backward", "right")
 forward, left, backward or right (its xy direction within ±45° of that axis)."""
 
 
-def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig) -> np.ndarray:
+def sample_commands(
+    rng: np.random.Generator, count: int, config: CommandConfig, difficulty: np.ndarray | None = None
+) -> np.ndarray:
     """Draw ``count`` commands (v_x [m/s], v_y [m/s], ω_z [rad/s]) in the heading frame.
 
     Cases (``CommandConfig.CASES``): standing still; turning in place at ±ω; walking forward,
@@ -22,7 +24,11 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     With ``max_backward_speed_m_s`` set, a command with v_x below −max_backward_speed_m_s has its
     (v_x, v_y) scaled so that v_x = −max_backward_speed_m_s (its direction kept), and with
     ``max_lateral_speed_m_s`` set, one with |v_y| above it is scaled so that |v_y| = that cap.
+    With ``backward_speed_at_full_difficulty_m_s`` set, the backward cap of command i follows the
+    terrain difficulty ``difficulty[i]`` ∈ [0, 1] of its episode (``CommandConfig``), and
+    ``difficulty`` (count,) is required.
     """
+    backward_cap = _backward_cap_m_s(config, count, difficulty)
     case = rng.choice(len(config.CASES), size=count, p=np.asarray(config.probabilities))
     heading = np.zeros(count)
     walking = np.zeros(count, bool)
@@ -45,8 +51,8 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     )
     # deterministic rescales, not draws: the random stream stays the paper's. Each only shortens
     # (v_x, v_y), so the lateral cap, applied second, cannot undo the backward one
-    if config.max_backward_speed_m_s is not None:
-        _shorten_to_cap(commands, -commands[:, 0], config.max_backward_speed_m_s)
+    if backward_cap is not None:
+        _shorten_to_cap(commands, -commands[:, 0], backward_cap)
     if config.max_lateral_speed_m_s is not None:
         _shorten_to_cap(commands, np.abs(commands[:, 1]), config.max_lateral_speed_m_s)
     # cos(π/2) is 6e-17, not 0: snap so "zero lateral command" is exactly zero
@@ -54,9 +60,24 @@ def sample_commands(rng: np.random.Generator, count: int, config: CommandConfig)
     return commands
 
 
-def _shorten_to_cap(commands: np.ndarray, component_speed: np.ndarray, cap_m_s: float) -> None:
+def _backward_cap_m_s(config: CommandConfig, count: int, difficulty: np.ndarray | None) -> float | np.ndarray | None:
+    """The backward speed cap [m/s] of each of ``count`` commands: None (no cap), one cap for all,
+    or (count,) caps interpolated over the terrain difficulty (``CommandConfig``)."""
+    if config.backward_speed_at_full_difficulty_m_s is None:
+        return config.max_backward_speed_m_s
+    if difficulty is None:
+        raise ValueError("CommandConfig.backward_speed_at_full_difficulty_m_s is set: sample_commands needs each command's terrain difficulty")
+    difficulty = np.asarray(difficulty, dtype=np.float64)
+    if difficulty.shape != (count,) or not np.all((difficulty >= 0) & (difficulty <= 1)):
+        raise ValueError(f"sample_commands needs {count} terrain difficulties in [0, 1], got shape {difficulty.shape}")
+    easy = config.speed_m_s if config.max_backward_speed_m_s is None else config.max_backward_speed_m_s
+    return easy + difficulty * (config.backward_speed_at_full_difficulty_m_s - easy)
+
+
+def _shorten_to_cap(commands: np.ndarray, component_speed: np.ndarray, cap_m_s: float | np.ndarray) -> None:
     """Scale, in place, each command's (v_x, v_y) [m/s] whose ``component_speed`` [m/s] exceeds
-    ``cap_m_s`` so that it equals the cap, its direction kept; the others are left as they are."""
+    ``cap_m_s`` (one cap, or one per command) so that it equals the cap, its direction kept; the
+    others are left as they are."""
     commands[:, :2] *= (cap_m_s / np.maximum(component_speed, cap_m_s))[:, None]
 
 

@@ -67,6 +67,14 @@ class CommandConfig:
     step width); flat-ground policies of ours fall in 58–70 % of 1 m/s left-command episodes
     (docs/measurements/command_mix, session 60)."""
 
+    backward_speed_at_full_difficulty_m_s: float | None = None
+    """None: the backward cap above is the same on every terrain. Else the backward cap follows the
+    terrain difficulty d ∈ [0, 1] of the episode the command is drawn for: cap₀ + d · (this − cap₀)
+    [m/s], where cap₀ is ``max_backward_speed_m_s`` (``speed_m_s`` when that is None); a ``flat``
+    terrain type counts as d = 0. Set below cap₀, backward walking on hard ground is asked only at a
+    walk, while easy ground keeps the faster commands: terrain policies under a 0.75 m/s backward cap
+    have ended 82 % of their backward episodes in a fall (docs/measurements/command_mix, session 69)."""
+
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
     def __post_init__(self) -> None:
@@ -77,7 +85,7 @@ class CommandConfig:
             raise ValueError(f"CommandConfig probabilities must sum to 1, got {total:.6f}")
         _check_range("CommandConfig", "speed_m_s", self.speed_m_s, 0.0, 5.0)
         _check_range("CommandConfig", "yaw_rate_rad_s", self.yaw_rate_rad_s, 0.0, 5.0)
-        for name in ("min_speed_m_s", "max_backward_speed_m_s", "max_lateral_speed_m_s"):
+        for name in ("min_speed_m_s", "max_backward_speed_m_s", "max_lateral_speed_m_s", "backward_speed_at_full_difficulty_m_s"):
             if getattr(self, name) is not None:
                 _check_range("CommandConfig", name, getattr(self, name), 0.01, self.speed_m_s)
 
