@@ -125,7 +125,7 @@ def test_a_difficulty_scaled_backward_cap_needs_one_difficulty_in_0_1_per_comman
         sample_commands(np.random.default_rng(0), 4, config)
     with pytest.raises(ValueError, match=r"needs 4 terrain difficulties in \[0, 1\], got shape \(3,\)"):
         sample_commands(np.random.default_rng(0), 4, config, np.zeros(3))
-    with pytest.raises(ValueError, match="terrain difficulties in"):
+    with pytest.raises(ValueError, match=r"got shape \(2,\), from 0.5 to 1.5"):
         sample_commands(np.random.default_rng(0), 2, config, np.array([0.5, 1.5]))
     with pytest.raises(ValueError, match="backward_speed_at_full_difficulty_m_s"):
         CommandConfig(backward_speed_at_full_difficulty_m_s=1.5)

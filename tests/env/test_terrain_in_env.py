@@ -125,6 +125,7 @@ def test_a_difficulty_scaled_backward_cap_reads_each_episodes_terrain_at_reset_a
     env.command_change_step[:] = env.episode_length_buf + 1  # every env draws its mid-episode command now
     env.step(torch.zeros(8, 10))
     alive = env.episode_length_buf == 1
+    assert bool(alive.any())
     torch.testing.assert_close(env.commands[alive, 0], expected[alive])
     flat_only = CassieEnv(EnvConfig(num_envs=2, num_threads=1, terrain=TerrainConfig(enabled=False), commands=commands))
     torch.testing.assert_close(flat_only.commands[:, 0], torch.full((2,), -0.75))

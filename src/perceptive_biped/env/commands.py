@@ -69,7 +69,8 @@ def _backward_cap_m_s(config: CommandConfig, count: int, difficulty: np.ndarray 
         raise ValueError("CommandConfig.backward_speed_at_full_difficulty_m_s is set: sample_commands needs each command's terrain difficulty")
     difficulty = np.asarray(difficulty, dtype=np.float64)
     if difficulty.shape != (count,) or not np.all((difficulty >= 0) & (difficulty <= 1)):
-        raise ValueError(f"sample_commands needs {count} terrain difficulties in [0, 1], got shape {difficulty.shape}")
+        spread = f", from {difficulty.min()} to {difficulty.max()}" if difficulty.size else ""
+        raise ValueError(f"sample_commands needs {count} terrain difficulties in [0, 1], got shape {difficulty.shape}{spread}")
     easy = config.speed_m_s if config.max_backward_speed_m_s is None else config.max_backward_speed_m_s
     return easy + difficulty * (config.backward_speed_at_full_difficulty_m_s - easy)
 

@@ -73,7 +73,8 @@ class CommandConfig:
     [m/s], where cap₀ is ``max_backward_speed_m_s`` (``speed_m_s`` when that is None); a ``flat``
     terrain type counts as d = 0. Set below cap₀, backward walking on hard ground is asked only at a
     walk, while easy ground keeps the faster commands: terrain policies under a 0.75 m/s backward cap
-    have ended 82 % of their backward episodes in a fall (docs/measurements/command_mix, session 69)."""
+    have ended 82 % of their backward episodes in a fall, and under a 0.4 m/s cap on all ground
+    66 %, while their terrain levels kept sinking (docs/measurements/command_mix, sessions 69–70)."""
 
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
