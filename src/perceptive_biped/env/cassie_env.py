@@ -502,9 +502,12 @@ class CassieEnv:
         self.foot_anchor[ids] = self.state.foot_pos[ids]
         self.heading_target[ids] = self.state.yaw[ids]
 
-    def _command_difficulty(self, ids: torch.Tensor) -> np.ndarray:
+    def _command_difficulty(self, ids: torch.Tensor) -> np.ndarray | None:
         """Terrain difficulty [0, 1] of the episodes of ``ids`` as the command distribution reads it:
-        the episode's level, 0 on flat ground (a ``flat`` terrain type, or terrain disabled)."""
+        the episode's level, 0 on flat ground (a ``flat`` terrain type, or terrain disabled). None
+        when the distribution does not read it, so resets skip the device-to-host copy."""
+        if self.config.commands.backward_speed_at_full_difficulty_m_s is None:
+            return None
         if not self.config.terrain.enabled:
             return np.zeros(len(ids))
         flat = self.terrain_type[ids] == TERRAIN_TYPES.index("flat")
