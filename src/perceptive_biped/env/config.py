@@ -74,7 +74,9 @@ class CommandConfig:
     terrain type counts as d = 0. Set below cap₀, backward walking on hard ground is asked only at a
     walk, while easy ground keeps the faster commands: terrain policies under a 0.75 m/s backward cap
     have ended 82 % of their backward episodes in a fall, and under a 0.4 m/s cap on all ground
-    66 %, while their terrain levels kept sinking (docs/measurements/command_mix, sessions 69–70)."""
+    66 %, while their terrain levels kept sinking (docs/measurements/command_mix, sessions 69–70).
+    Measured with 0.75 → 0.3 m/s from the 41.82 M reverse fork, the levels sank faster still
+    (0.448 → 0.381 in 2.99 M steps, session 71); the paper's command shares held them."""
 
     CASES = ("zero", "turn_in_place", "forward", "backward", "left", "right", "random_heading")
 
